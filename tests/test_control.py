@@ -193,7 +193,7 @@ def test_predict_state_without_pending_commands_is_constant_acceleration():
         rtol=1e-14,
     )
     np.testing.assert_allclose(v, [50.0 + a[0] * h, 10.0 + a[1] * h], rtol=1e-14)
-    assert application_time(obs) == pytest.approx(10.07)
+    assert application_time(obs.t_s, obs.tau_ca_pred_s) == pytest.approx(10.07)
 
 
 def test_predict_state_switches_to_a_pending_command_mid_horizon():

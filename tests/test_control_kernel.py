@@ -20,12 +20,15 @@ from hstrain_cli.control.nftsm import (
     IMPSO_TABLE2,
     NFTSM_REF29,
     NFTSM_SPACE,
+    ImpsoNFTSMParams,
+    NFTSMController,
     NFTSMParams,
     nftsm_command,
     stack_gains,
 )
 from hstrain_cli.control.rbfnn_adaptive import RBFNNAdaptiveController, RBFNNAdaptiveParams
 from hstrain_cli.control.smar import SMARController, SMARParams
+from hstrain_cli.estimation.rbfnn import RBFParams
 from hstrain_cli.experiment.build import build_experiment
 from hstrain_cli.experiment.engine import nominal_actuator
 from hstrain_cli.plant.actuator import ActuatorParams
@@ -190,6 +193,98 @@ def test_nftsm_kernel_with_one_gain_set_and_a_scalar_reference(a_ref, gains, lay
     if layer:
         s = ours[1]
         assert (np.abs(s) > layer).any() and (np.abs(s) < layer).any()
+
+
+def nftsm_observations(rng, B: int, n: int, limit, reference) -> list[Observation]:
+    """n successive observations of B loops near a reference, with zero and NaN speeds, a
+    repeated sample (dt = 0) and changing commands in flight."""
+    observations, prev_v = [], rng.uniform(0.0, 90.0, B)
+    for j in range(n):
+        obs, _ = random_observation(rng, B, int(rng.integers(0, 5)), limit)
+        t_s = 12.0 + 0.064 * j
+        x_ref, v_ref, a_ref = reference.at(np.full(B, t_s))
+        v = np.clip(v_ref + rng.normal(0.0, 0.5, B), 0.0, None)
+        v[:3] = [0.0, -0.0, np.nan if j == n - 1 else 1e-3]
+        observations.append(
+            dataclasses.replace(
+                obs,
+                t_s=t_s,
+                x_m=x_ref + rng.normal(0.0, 1.0, B) * 10.0 ** rng.uniform(-9, 1, B),
+                v_mps=v,
+                prev_v_mps=prev_v,
+                sample_dt_s=0.0 if j == 3 else 0.064,
+                x_ref_m=x_ref,
+                v_ref_mps=v_ref,
+                a_ref_mps2=a_ref,
+                reference=reference,
+            )
+        )
+        prev_v = v
+    return observations
+
+
+def impso_params(rng, B: int) -> list[ImpsoNFTSMParams]:
+    """B impso-nftsm parameter sets: gains of the space, learning rates, momenta, masks."""
+    params = []
+    for gains in random_gains(rng, B):
+        mask = tuple(bool(b) for b in rng.random(20) < 0.6) or (True,) * 20
+        rbf = RBFParams(
+            learning_rate=float(10.0 ** rng.uniform(-3, -0.3)),
+            momentum=float(rng.uniform(0.0, 0.9)),
+            neurons=max(1, sum(mask)),
+        )
+        params.append(ImpsoNFTSMParams(gains, rbf, mask if any(mask) else None))
+    return params
+
+
+@pytest.mark.parametrize("method", ["impso-nftsm", "nftsm"])
+@pytest.mark.parametrize("compensation", [True, False])
+@pytest.mark.parametrize("limit", ["none", "envelope"])
+@pytest.mark.parametrize("tabulated", [True, False])
+def test_nftsm_step_kernel_is_the_reference_bit_for_bit(
+    limits, method, compensation, limit, tabulated
+) -> None:
+    # the whole step in one kernel: RBF update and estimates, prediction, powers and law
+    rng = np.random.default_rng(len(method) + 2 * compensation + 4 * tabulated + len(limit))
+    B, reference = 40, build_experiment(scenario(1.0)).reference
+    if method == "impso-nftsm":
+        estimator = impso_params(rng, B)
+        gains = [p.gains for p in estimator]
+    else:
+        estimator, gains = None, random_gains(rng, B)
+    ours = NFTSMController(gains, estimator, compensation)
+    theirs = NFTSMController(gains, estimator, compensation, compiled=False)
+    for obs in nftsm_observations(rng, B, 25, limits[limit], reference):
+        if tabulated:
+            ahead = reference.at(obs.t_s + obs.tau_ca_pred_s)
+            obs = dataclasses.replace(obs, reference_ahead=ahead)
+        same_bytes(ours.step(obs), theirs.step(obs))
+        same_bytes(ours.resistance_estimate(), theirs.resistance_estimate())
+        same_bytes(ours.signals()["s"], theirs.signals()["s"])
+    if estimator is not None:
+        for a, b in zip(
+            ours.rbf.state + ours.rbf.momentum_state, theirs.rbf.state + theirs.rbf.momentum_state
+        ):
+            same_bytes(a, b)
+        assert not np.array_equal(ours.rbf.weights, estimator_network_start(estimator, B))
+
+
+def estimator_network_start(params, B: int) -> np.ndarray:
+    """The pretrained weights before any update (the test's networks must have learnt)."""
+    return NFTSMController([p.gains for p in params], params).rbf.weights
+
+
+def test_nftsm_step_with_one_broadcast_gain_set(limits) -> None:
+    # one parameter set for the whole batch: stride-0 gains, one RBF setting for all rows
+    rng = np.random.default_rng(9)
+    B, reference = 30, build_experiment(scenario(1.0)).reference
+    params = [ImpsoNFTSMParams()]
+    ours = NFTSMController([params[0].gains], params, True)
+    theirs = NFTSMController([params[0].gains], params, True, compiled=False)
+    ours.reset(B), theirs.reset(B)
+    for obs in nftsm_observations(rng, B, 20, limits["envelope"], reference):
+        same_bytes(ours.step(obs), theirs.step(obs))
+        same_bytes(ours.signals()["s"], theirs.signals()["s"])
 
 
 def smar_observations(rng, B: int, n: int) -> list[Observation]:

@@ -11,7 +11,7 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "hstrain_cli"
 
 FLOORS = (
-    ("hstrain_cli.units", "hstrain_cli.errors", "hstrain_cli.params"),
+    ("hstrain_cli.units", "hstrain_cli.errors", "hstrain_cli.params", "hstrain_cli.numpy_loops"),
     (
         "hstrain_cli.plant",
         "hstrain_cli.network",

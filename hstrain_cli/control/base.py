@@ -80,6 +80,10 @@ class Observation:
     actuator_limit : ActuatorLimit, optional
         What the actuator applies for command u at speed v, as the ATO knows it (the nominal
         train's envelope, model.md §4); None if unknown.
+    reference_ahead : (float, float, float), optional
+        ``reference.at(t_s + tau_ca_pred_s)``, the reference at the command's predicted
+        application time (what a compensating controller tracks, model.md §5), when the
+        engine has tabulated it; None: evaluate it on ``reference``.
     """
 
     t_s: float
@@ -98,6 +102,7 @@ class Observation:
     reference: ReferenceLike
     eta: float
     actuator_limit: ActuatorLimit | None = None
+    reference_ahead: tuple[float, float, float] | None = None
 
 
 class Controller(Protocol):

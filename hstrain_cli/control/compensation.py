@@ -12,15 +12,23 @@ import numpy as np
 from hstrain_cli.control import kernel
 from hstrain_cli.control.base import Observation
 
-__all__ = ["application_time", "constant_accel", "predict_state"]
+__all__ = ["application_time", "constant_accel", "predict_state", "reference_ahead"]
 
 NO_ACTUATOR = np.empty(0)
 """The kernel's actuator settings when the actuator is unknown (no envelope applied)."""
 
 
-def application_time(obs: Observation) -> float:
-    """ATO time at which the command now computed is predicted to apply, s."""
-    return obs.t_s + obs.tau_ca_pred_s
+def application_time(t_s, tau_ca_pred_s):
+    """ATO time at which a command computed at t_s is predicted to apply, s (any shape)."""
+    return t_s + tau_ca_pred_s
+
+
+def reference_ahead(obs: Observation) -> tuple[float, float, float]:
+    """(x_d, v_d, a_d) at the predicted application time of the command now computed: the
+    engine's tabulated ``obs.reference_ahead``, else evaluated on ``obs.reference``."""
+    if obs.reference_ahead is not None:
+        return obs.reference_ahead
+    return obs.reference.at(application_time(obs.t_s, obs.tau_ca_pred_s))
 
 
 def predict_state(obs: Observation, f_hat: np.ndarray, compiled: bool = True):

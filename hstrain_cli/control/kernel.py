@@ -1,15 +1,16 @@
 """The control room's per-computation arithmetic compiled with numba (model.md §5, §8, §9).
 
-These are the equations of ``compensation.predict_state``, ``nftsm.nftsm_command`` and the
-``smar`` and ``rbfnn`` baselines' steps, written for one loop at a time, so that an ATO
-computation costs one call instead of a dozen numpy calls on arrays of B loops
-(docs/performance.md). The NumPy forms stay the reference (``compiled=False``): every operation
-here is the same IEEE operation in the same order, numpy's choices where two answers are
-possible (ties, NaN, signed zeros) are copied by the helpers of ``plant.kernel``, and a sum over
-an axis runs as numpy's does, so the results are bit for bit those of the NumPy forms (only a
-NaN's sign bit is not fixed). The powers and exponentials are not computed here: numpy's
-vectorised ``pow``, ``exp`` and ``expm1`` can differ in the last bit from the C library's, so the
-callers compute them with numpy, on the same operands as the reference, and hand them in.
+These are the equations of ``compensation.predict_state``, the ``nftsm`` controllers' step and
+the ``smar`` and ``rbfnn`` baselines' steps, written for one loop at a time, so that an ATO
+computation of an NFTSM group costs one call (``nftsm_step``) instead of some forty numpy calls
+on arrays of B loops (docs/performance.md). The NumPy forms stay the reference
+(``compiled=False``): every operation here is the same IEEE operation in the same order,
+numpy's choices where two answers are possible (ties, NaN, signed zeros) are copied by the
+helpers of ``plant.kernel``, a sum over an axis runs as numpy's does, and the powers and the RBF
+exponentials are computed by numpy's own loops (``numpy_loops``: numpy's vectorised ``pow`` and
+``exp`` can differ in the last bit from the C library's), so the results are bit for bit those
+of the NumPy forms (only a NaN's sign bit is not fixed). The rbfnn baseline's exponentials are
+still computed by its caller with numpy.
 """
 
 from __future__ import annotations
@@ -17,10 +18,24 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from hstrain_cli.estimation import kernel as rbf_kernel
+from hstrain_cli.numpy_loops import apply_loop2
 from hstrain_cli.plant.kernel import KERNEL, actuate_one, np_clip, np_maximum, np_minimum, np_sign
 from hstrain_cli.units import KMH_PER_MPS
 
-__all__ = ["RBFNN_GAINS", "nftsm_law", "predict_states", "rbfnn_adapt", "rbfnn_inputs", "smar_law"]
+__all__ = [
+    "EX_FLOOR_M",
+    "RBFNN_GAINS",
+    "nftsm_command",
+    "nftsm_step",
+    "predict_states",
+    "rbfnn_adapt",
+    "rbfnn_inputs",
+    "smar_law",
+]
+
+EX_FLOOR_M = 1e-9
+"""Floor on |e_x| before a negative power (model.md §9)."""
 
 
 # --- delay compensation (model.md §5) ----------------------------------------------------------
@@ -66,12 +81,33 @@ def predict_states(x, v, u_held, f_hat, eta, horizon, pending_at, pending_u, act
 
 
 @njit(**KERNEL)
+def nftsm_powers(e_x, g1, g2, loops):
+    """|e_x|^g1, |e_x|^g2, |e_x|_floor^(g1 - 1), |e_x|_floor^(g2 - 1), each (B,), with numpy's
+    power loop on the operands numpy would get (|e_x|_floor = max(|e_x|, EX_FLOOR_M))."""
+    n = e_x.size
+    magnitude, floored = np.empty(n), np.empty(n)
+    g1_less, g2_less = np.empty(n), np.empty(n)
+    for b in range(n):
+        magnitude[b] = abs(e_x[b])
+        floored[b] = np_maximum(magnitude[b], EX_FLOOR_M)
+        g1_less[b] = g1[b] - 1.0
+        g2_less[b] = g2[b] - 1.0
+    powers = (np.empty(n), np.empty(n), np.empty(n), np.empty(n))
+    pow_loop, data = loops[2], loops[3]
+    apply_loop2(pow_loop, data, magnitude, g1, powers[0])
+    apply_loop2(pow_loop, data, magnitude, g2, powers[1])
+    apply_loop2(pow_loop, data, floored, g1_less, powers[2])
+    apply_loop2(pow_loop, data, floored, g2_less, powers[3])
+    return powers
+
+
+@njit(**KERNEL)
 def nftsm_law(e_x, e_v, a_ref, f_hat, eta, gains, powers):
     """nftsm.nftsm_command for a batch: (u, s), each (B,).
 
     ``gains`` is (K1, K2, alpha1, alpha2, gamma1, gamma2, varpi, boundary_layer_mps), each
-    (B,); ``powers`` is (|e_x|^g1, |e_x|^g2, |e_x|_floor^(g1 - 1), |e_x|_floor^(g2 - 1)),
-    computed by numpy. With them:
+    (B,); ``powers`` is (|e_x|^g1, |e_x|^g2, |e_x|_floor^(g1 - 1), |e_x|_floor^(g2 - 1))
+    of ``nftsm_powers``. With them:
     s = e_v + a1 sig^g1(e_x) + a2 sig^g2(e_x), sig^p(e) = sign(e) |e|^p (Eq. 19);
     theta_s = a_d + a1 g1 |e_x|^(g1-1) e_v, theta_z = a2 g2 |e_x|^(g2-1) e_v (Eqs. 24-25);
     u = (theta_s + sat(theta_z)) / eta + f_hat + K1 s + K2 sw(s) (Eq. 26), sat at +-varpi and
@@ -90,6 +126,79 @@ def nftsm_law(e_x, e_v, a_ref, f_hat, eta, gains, powers):
         u[b] = (theta_s + saturated) / eta + f_hat[b] + K1[b] * sb + K2[b] * switching
         s[b] = sb
     return u, s
+
+
+@njit(**KERNEL)
+def nftsm_command(e_x, e_v, a_ref, f_hat, eta, gains, loops):
+    """nftsm.nftsm_command: (u, s) of Eq. 26, each (B,) (``nftsm_powers``, ``nftsm_law``)."""
+    powers = nftsm_powers(e_x, gains[4], gains[5], loops)
+    return nftsm_law(e_x, e_v, a_ref, f_hat, eta, gains, powers)
+
+
+@njit(**KERNEL)
+def nftsm_resistance(v, estimator):
+    """The resistance the NFTSM law compensates at speeds v, (B,): the RBF estimate
+    (``estimation.kernel.predict``) or the nominal Davis curve a + V (b + c V), V = 3.6 v."""
+    net, _, _, estimating, z_per_mps, _, davis, loops = estimator
+    if estimating:
+        return rbf_kernel.predict(v, z_per_mps, net, loops)
+    a, b, c = davis
+    out = np.empty(v.size)
+    for r in range(v.size):
+        speed_kmh = KMH_PER_MPS * v[r]
+        out[r] = a + speed_kmh * (b + c * speed_kmh)
+    return out
+
+
+@njit(**KERNEL)
+def nftsm_learn(v, prev_v, u_held, eta, dt, estimator):
+    """One online RBF update toward y = u_held - (v - v_prev) / (eta dt) at the mean speed
+    (model.md §6), in place."""
+    net, steps, rates, _, z_per_mps, width_floor, _, loops = estimator
+    target, middle = np.empty(v.size), np.empty(v.size)
+    for b in range(v.size):
+        target[b] = u_held[b] - (v[b] - prev_v[b]) / (eta * dt)
+        middle[b] = 0.5 * (v[b] + prev_v[b])
+    rows = rbf_kernel.ALL_ROWS
+    rbf_kernel.update(middle, target, net, steps, rates, rows, True, z_per_mps, width_floor, loops)
+
+
+@njit(**KERNEL)
+def nftsm_step(measured, timing, ref_now, ref_ahead, pending, actuator, gains, estimator):
+    """NFTSMController.step for a batch: (u, f_hat, s), each (B,) (model.md §5, §6, §8).
+
+    ``measured`` is (x, v, v_prev, u_held) of the sample; ``timing`` (eta, sample_dt_s,
+    horizon_s, learn, compensate); ``ref_now`` the reference (x_d, v_d, a_d) at the computation,
+    (B,) each, ``ref_ahead`` at the predicted application time, floats; ``pending`` (times,
+    commands) in flight; ``estimator`` the RBF network's arrays, whether there is one, its
+    constants, the nominal Davis coefficients and ``numpy_loops.LOOPS``. In order: learn, then
+    (with compensation) predict the state at the application time under the resistance
+    estimate at the sampled speed, then the law on the errors with f_hat at the state used.
+    """
+    x, v, prev_v, u_held = measured
+    eta, dt, horizon, learn, compensate = timing
+    if learn:
+        nftsm_learn(v, prev_v, u_held, eta, dt, estimator)
+    n = x.size
+    e_x, e_v, a_ref = np.empty(n), np.empty(n), np.empty(n)
+    if compensate:
+        f_now = nftsm_resistance(v, estimator)
+        at, commands = pending
+        x_used, v_used = predict_states(x, v, u_held, f_now, eta, horizon, at, commands, actuator)
+        for b in range(n):
+            e_x[b] = ref_ahead[0] - x_used[b]
+            e_v[b] = ref_ahead[1] - v_used[b]
+            a_ref[b] = ref_ahead[2]
+    else:
+        v_used = np.empty(n)
+        for b in range(n):
+            e_x[b] = ref_now[0][b] - x[b]
+            e_v[b] = ref_now[1][b] - v[b]
+            a_ref[b] = ref_now[2][b]
+            v_used[b] = v[b]
+    f_hat = nftsm_resistance(v_used, estimator)
+    u, s = nftsm_command(e_x, e_v, a_ref, f_hat, eta, gains, estimator[7])
+    return u, f_hat, s
 
 
 # --- the smar baseline (model.md §9) -----------------------------------------------------------

@@ -17,9 +17,11 @@ import numpy as np
 
 from hstrain_cli.control import kernel
 from hstrain_cli.control.base import Observation, field_types, per_loop_arrays
-from hstrain_cli.control.compensation import application_time, predict_state
+from hstrain_cli.control.compensation import NO_ACTUATOR, predict_state, reference_ahead
+from hstrain_cli.control.kernel import EX_FLOOR_M
 from hstrain_cli.control.space import Dimension, SearchSpace
-from hstrain_cli.estimation.rbfnn import RBFNetwork, RBFParams
+from hstrain_cli.estimation.rbfnn import WIDTH_FLOOR, Z_PER_MPS, RBFNetwork, RBFParams
+from hstrain_cli.numpy_loops import LOOPS
 from hstrain_cli.params import RangeError, check_ranges, ranged
 from hstrain_cli.plant.resistance import davis_resistance
 from hstrain_cli.plant.train import NOMINAL_DAVIS
@@ -37,9 +39,6 @@ __all__ = [
     "sig",
     "sliding_surface",
 ]
-
-EX_FLOOR_M = 1e-9
-"""Floor on |e_x| before a negative power (model.md §9)."""
 
 
 @dataclass(frozen=True)
@@ -178,21 +177,14 @@ def nftsm_command(
 ):
     """u of Eq. 26 with the saturated singular term; returns (u, s).
 
-    ``compiled`` computes the four powers with numpy, as below, and the rest of the law in one
-    ``kernel.nftsm_law`` call; False is the NumPy reference (the same numbers, bit for bit).
+    ``compiled`` runs ``kernel.nftsm_command`` in one call; False is the NumPy reference (the
+    same numbers, bit for bit).
     """
-    magnitude = np.abs(e_x)
-    abs_ex = np.maximum(magnitude, EX_FLOOR_M)
     if compiled:
-        powers = (
-            magnitude ** g["gamma1"],
-            magnitude ** g["gamma2"],
-            abs_ex ** (g["gamma1"] - 1.0),
-            abs_ex ** (g["gamma2"] - 1.0),
-        )
         gains = tuple(g[key] for key in KERNEL_GAINS)
         a_ref = np.full(e_x.shape, a_ref, dtype=float)
-        return kernel.nftsm_law(e_x, e_v, a_ref, f_hat, eta, gains, powers)
+        return kernel.nftsm_command(e_x, e_v, a_ref, f_hat, eta, gains, LOOPS)
+    abs_ex = np.maximum(np.abs(e_x), EX_FLOOR_M)
     s = sliding_surface(e_x, e_v, g)
     theta_s = a_ref + g["alpha1"] * g["gamma1"] * abs_ex ** (g["gamma1"] - 1.0) * e_v
     theta_z = g["alpha2"] * g["gamma2"] * abs_ex ** (g["gamma2"] - 1.0) * e_v
@@ -202,6 +194,12 @@ def nftsm_command(
     )
     u = (theta_s + saturate(theta_z, g["varpi"])) / eta + f_hat + g["K1"] * s + g["K2"] * switching
     return u, s
+
+
+NO_NETWORK = ((np.empty((0, 0)),) * 4, (np.empty((0, 0)),) * 3, (np.empty(0),) * 4)
+"""``kernel.nftsm_step``'s RBF arrays for ``nftsm``, which has no network."""
+NO_REFERENCE = (np.nan, np.nan, np.nan)
+"""``kernel.nftsm_step``'s reference ahead when the controller does not compensate."""
 
 
 def nominal_resistance(v_mps):
@@ -219,6 +217,9 @@ class NFTSMController:
         RBF settings per loop; None uses the nominal Davis resistance.
     compensation : bool
         Predict the state over tau_sc + tau_ca_hat (model.md §5) before computing u.
+    compiled : bool
+        Run a step as one call of ``kernel.nftsm_step``; False runs the NumPy reference
+        (``reference_step``, the same numbers bit for bit).
     """
 
     def __init__(
@@ -226,16 +227,19 @@ class NFTSMController:
         gains: Sequence[NFTSMParams],
         estimator: Sequence[ImpsoNFTSMParams] | None = None,
         compensation: bool = False,
+        compiled: bool = True,
     ):
         self.name = "impso-nftsm" if estimator is not None else "nftsm"
         self.gains = list(gains)
         self.estimator_params = None if estimator is None else list(estimator)
         self.compensation = compensation
+        self.compiled = compiled
         self.reset(len(self.gains))
 
     def reset(self, batch: int) -> None:
         """Clear the state of ``batch`` loops (a single parameter set broadcasts)."""
         self.g = stack_gains(self.gains, batch)
+        self.kernel_gains = tuple(self.g[key] for key in KERNEL_GAINS)
         self.batch = batch
         self.rbf = (
             None
@@ -248,27 +252,72 @@ class NFTSMController:
 
     def resistance(self, v_mps):
         """The resistance the law compensates: RBF estimate or nominal Davis (N/kN)."""
-        return nominal_resistance(v_mps) if self.rbf is None else self.rbf.predict(v_mps)
+        if self.rbf is None:
+            return nominal_resistance(v_mps)
+        return self.rbf.predict(v_mps, compiled=self.compiled)
 
     def learn(self, obs: Observation) -> None:
         """One online RBF update toward y = u_a - dv / (eta dt) (model.md §6)."""
-        if self.rbf is None or not self.started or obs.sample_dt_s <= 0:
+        if not self.learns(obs):
             return
         target = obs.u_held_nkn - (obs.v_mps - obs.prev_v_mps) / (obs.eta * obs.sample_dt_s)
-        self.rbf.update(0.5 * (obs.v_mps + obs.prev_v_mps), target)
+        self.rbf.update(0.5 * (obs.v_mps + obs.prev_v_mps), target, compiled=self.compiled)
+
+    def learns(self, obs: Observation) -> bool:
+        """Whether this step trains the RBF network: it has one, and a previous sample."""
+        return self.rbf is not None and self.started and obs.sample_dt_s > 0
 
     def step(self, obs: Observation) -> np.ndarray:
         """u (N/kN) for every loop of the group, Eq. 26."""
+        if not self.compiled:
+            return self.reference_step(obs)
+        limit = obs.actuator_limit
+        u, self.f_hat, self.s = kernel.nftsm_step(
+            (obs.x_m, obs.v_mps, obs.prev_v_mps, obs.u_held_nkn),
+            (
+                obs.eta,
+                obs.sample_dt_s,
+                obs.tau_sc_s + obs.tau_ca_pred_s,
+                self.learns(obs),
+                self.compensation,
+            ),
+            (obs.x_ref_m, obs.v_ref_mps, obs.a_ref_mps2),
+            reference_ahead(obs) if self.compensation else NO_REFERENCE,
+            (obs.pending_at_s, obs.pending_u_nkn),
+            NO_ACTUATOR if limit is None else limit.settings,
+            self.kernel_gains,
+            self.kernel_estimator(),
+        )
+        self.started = True
+        return u
+
+    def kernel_estimator(self) -> tuple:
+        """The ``estimator`` argument of ``kernel.nftsm_step``."""
+        rbf = self.rbf
+        arrays = NO_NETWORK if rbf is None else (rbf.state, rbf.momentum_state, rbf.rates)
+        return (
+            *arrays,
+            rbf is not None,
+            Z_PER_MPS,
+            WIDTH_FLOOR,
+            NOMINAL_DAVIS,
+            LOOPS,
+        )
+
+    def reference_step(self, obs: Observation) -> np.ndarray:
+        """``step`` with numpy (Eqs. 19-26, model.md §5, §6)."""
         self.learn(obs)
         self.started = True
         if self.compensation:
-            x, v = predict_state(obs, self.resistance(obs.v_mps))
-            x_ref, v_ref, a_ref = obs.reference.at(application_time(obs))
+            x, v = predict_state(obs, self.resistance(obs.v_mps), compiled=False)
+            x_ref, v_ref, a_ref = reference_ahead(obs)
         else:
             x, v = obs.x_m, obs.v_mps
             x_ref, v_ref, a_ref = obs.x_ref_m, obs.v_ref_mps, obs.a_ref_mps2
         self.f_hat = self.resistance(v)
-        u, self.s = nftsm_command(x_ref - x, v_ref - v, a_ref, self.f_hat, obs.eta, self.g)
+        u, self.s = nftsm_command(
+            x_ref - x, v_ref - v, a_ref, self.f_hat, obs.eta, self.g, compiled=False
+        )
         return u
 
     def resistance_estimate(self) -> np.ndarray:

@@ -1,13 +1,13 @@
 """The online RBF network's arithmetic compiled with numba: Gaussians, estimate and Eq. 5.
 
 These are the equations of ``rbfnn.RBFNetwork.predict`` and ``update`` (model.md §6, Eq. 5),
-written for one network row at a time so that a call costs two kernel calls and one ``np.exp``
+written for one network row at a time so that a prediction or an update costs one kernel call
 instead of some thirty numpy calls on arrays of B x K (docs/performance.md). The NumPy
 methods stay the reference (``compiled=False``): every operation here is the same IEEE
 operation in the same order, sums over the neurons follow numpy's pairwise summation
-(``row_sum``), and the exponential stays numpy's (its vectorised ``exp`` and the C library's
-differ in the last bit, and the closed loop amplifies that), so the results are bit for bit
-those of the reference.
+(``row_sum``), and the exponential is numpy's own loop (``numpy_loops``: its vectorised ``exp``
+and the C library's differ in the last bit, and the closed loop amplifies that), so the results
+are bit for bit those of the reference.
 
 A row selection travels as ``rows`` (an index array) and ``every`` (use all rows in order,
 ``rows`` ignored); row i of a compact (n, K) array belongs to network ``row(i, rows, every)``.
@@ -18,9 +18,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from hstrain_cli.numpy_loops import apply_loop
 from hstrain_cli.plant.kernel import KERNEL, np_maximum
 
-__all__ = ["ALL_ROWS", "exponents", "predict_sum", "row_sum", "update_rows"]
+__all__ = ["ALL_ROWS", "exponents", "predict", "predict_sum", "row_sum", "update", "update_rows"]
 
 PW_BLOCKSIZE = 128
 """numpy sums up to this many terms in one block of 8 accumulators, longer sums in halves."""
@@ -196,3 +197,30 @@ def update_rows(net, steps, rates, target_nkn, u, phi, rows, every, width_floor)
             step_w[r, k] = new_w_step
             step_c[r, k] = new_c_step
             step_b[r, k] = new_b - b
+
+
+@njit(**KERNEL)
+def gaussians(v_mps, z_per_mps, centres, widths, rows, every, loops):
+    """u = (z - c) / b and phi = exp(-u^2 / 2), each (n, K), with numpy's ``exp`` (model.md §6)."""
+    u, half_u2 = exponents(v_mps, z_per_mps, centres, widths, rows, every)
+    phi = np.empty_like(half_u2)
+    apply_loop(loops[0], loops[1], half_u2, phi)
+    return u, phi
+
+
+@njit(**KERNEL)
+def predict(v_mps, z_per_mps, net, loops):
+    """RBFNetwork.predict: y_hat of every network at its speed, (B,) (model.md §6).
+
+    ``net`` is (mask_f, weights, centres, widths); ``loops`` is ``numpy_loops.LOOPS``.
+    """
+    mask_f, weights, centres, widths = net
+    _, phi = gaussians(v_mps, z_per_mps, centres, widths, ALL_ROWS, True, loops)
+    return predict_sum(mask_f, weights, phi)
+
+
+@njit(**KERNEL)
+def update(v_mps, target_nkn, net, steps, rates, rows, every, z_per_mps, width_floor, loops):
+    """RBFNetwork.update: one step of Eq. 5 on the selected rows, in place (``update_rows``)."""
+    u, phi = gaussians(v_mps, z_per_mps, net[2], net[3], rows, every, loops)
+    update_rows(net, steps, rates, target_nkn, u, phi, rows, every, width_floor)

@@ -19,6 +19,7 @@ import pandas as pd
 from numpy.typing import ArrayLike
 
 from hstrain_cli.estimation import kernel
+from hstrain_cli.numpy_loops import LOOPS
 from hstrain_cli.params import RangeError, check_ranges, ranged
 from hstrain_cli.plant.resistance import davis_resistance
 from hstrain_cli.plant.train import NOMINAL_DAVIS, TrainSpec
@@ -249,6 +250,21 @@ class RBFNetwork:
         """Number of networks B."""
         return self.mask.shape[0]
 
+    @property
+    def state(self) -> tuple[np.ndarray, ...]:
+        """(mask as floats, w, c, b), each (B, K), as the kernels read them."""
+        return self._mask_f, self.weights, self.centres, self.widths
+
+    @property
+    def momentum_state(self) -> tuple[np.ndarray, ...]:
+        """The last steps of w, c and b (Eq. 5's momentum memory), each (B, K)."""
+        return self._step_w, self._step_c, self._step_b
+
+    @property
+    def rates(self) -> tuple[np.ndarray, ...]:
+        """(beta, delta, the shape-step scale, the initial spacing), each (B,)."""
+        return self.learning_rate, self.momentum, self._shape_step_scale, self.spacing
+
     def _clear_momentum(self) -> None:
         self._step_w = np.zeros(self.mask.shape)
         self._step_c = np.zeros(self.mask.shape)
@@ -262,11 +278,7 @@ class RBFNetwork:
         """
         if not compiled:
             return self._predict_reference(v_mps)
-        v_mps = _row_values(v_mps, self.batch)
-        _, half_u2 = kernel.exponents(
-            v_mps, Z_PER_MPS, self.centres, self.widths, kernel.ALL_ROWS, True
-        )
-        return kernel.predict_sum(self._mask_f, self.weights, np.exp(half_u2))
+        return kernel.predict(_row_values(v_mps, self.batch), Z_PER_MPS, self.state, LOOPS)
 
     def _predict_reference(self, v_mps: np.ndarray) -> np.ndarray:
         """`predict` with numpy (model.md §6)."""
@@ -314,20 +326,17 @@ class RBFNetwork:
             self._update_reference(v_mps, target_nkn, valid)
             return
         every = valid is None
-        rows = kernel.ALL_ROWS if every else np.flatnonzero(valid)
-        u, half_u2 = kernel.exponents(
-            _row_values(v_mps, self.batch), Z_PER_MPS, self.centres, self.widths, rows, every
-        )
-        kernel.update_rows(
-            (self._mask_f, self.weights, self.centres, self.widths),
-            (self._step_w, self._step_c, self._step_b),
-            (self.learning_rate, self.momentum, self._shape_step_scale, self.spacing),
+        kernel.update(
+            _row_values(v_mps, self.batch),
             _row_values(target_nkn, self.batch),
-            u,
-            np.exp(half_u2),
-            rows,
+            self.state,
+            self.momentum_state,
+            self.rates,
+            kernel.ALL_ROWS if every else np.flatnonzero(valid),
             every,
+            Z_PER_MPS,
             WIDTH_FLOOR,
+            LOOPS,
         )
 
     def _update_reference(

@@ -8,7 +8,7 @@ shifts another's.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -45,6 +45,9 @@ class Experiment:
     x0_m: float
     v0_mps: float
     sensors: SensorRealisation
+    derived: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+    """Tables computed from the fields above on first use and shared by every run of this
+    experiment: the ATO's delay view per predictor (``engine.delay_books``)."""
 
     @property
     def n_samples(self) -> int:

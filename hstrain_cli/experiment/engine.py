@@ -19,7 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hstrain_cli.control.base import ActuatorLimit, Observation
+from hstrain_cli.control.base import ActuatorLimit, Observation, ReferenceLike
+from hstrain_cli.control.compensation import application_time
 from hstrain_cli.control.registry import get_method
 from hstrain_cli.experiment import kernel
 from hstrain_cli.experiment.build import Experiment
@@ -191,6 +192,8 @@ class DelayBook:
         self.known = np.zeros(net.cmd_compute_ms.size, dtype=bool)
         self.in_flight: InFlightTable | None = None
         """Set by ``predict_all``."""
+        self.reference_ahead: list[tuple[float, float, float]] | None = None
+        """(x_d, v_d, a_d) at each command's predicted application time (``predict_all``)."""
 
     def predict_for(self, j: int) -> float:
         """Feed every delay known by computation j, then predict command j's delay, s."""
@@ -205,12 +208,18 @@ class DelayBook:
         self.pred_s[j] = self.predictor.predict(j, net.cmd_ato_clock_ms[j] / 1000.0)
         return self.pred_s[j]
 
-    def predict_all(self) -> None:
+    def predict_all(self, reference: ReferenceLike | None = None) -> None:
         """Predict every command in order, then tabulate what is in flight at each
-        computation (``in_flight``, an InFlightTable)."""
+        computation (``in_flight``, an InFlightTable) and, given the reference, where it
+        stands at each command's predicted application time (``reference_ahead``)."""
         for j in range(self.pred_s.size):
             self.predict_for(j)
         self.in_flight = in_flight_table(self)
+        if reference is not None:
+            ahead = reference.at(application_time(self.net.cmd_compute_ms / 1000.0, self.pred_s))
+            self.reference_ahead = list(
+                zip(*(np.broadcast_to(a, self.pred_s.shape) for a in ahead))
+            )
 
     def expected_apply_s(self, jj: np.ndarray) -> np.ndarray:
         """When the ATO expects commands jj to apply: measured delay if known, else predicted."""
@@ -283,14 +292,16 @@ def in_flight_table(delays: DelayBook) -> InFlightTable:
 def delay_books(exp: Experiment, groups: Sequence[LoopGroup]) -> list[DelayBook]:
     """Each group's DelayBook, having predicted every command; groups naming the same
     predictor share one. The ATO's delay view depends on the network alone, so it is fixed
-    before the run starts."""
+    before the run starts, and kept with the experiment for its next runs (a tune runs
+    every batch on the same experiments)."""
     default = exp.network.params.predictor
-    books: dict[str, DelayBook] = {}
     names = [default if g.predictor is None else g.predictor for g in groups]
+    books = exp.derived.setdefault("delay_books", {})
     for name in names:
         if name not in books:
-            books[name] = DelayBook(exp.network, name)
-            books[name].predict_all()
+            book = DelayBook(exp.network, name)
+            book.predict_all(exp.reference)
+            books[name] = book
     return [books[name] for name in names]
 
 
@@ -427,7 +438,7 @@ def run_events(
     net, plant = exp.network, exp.plant
     controllers, B = build_groups(exp, groups)
     N, J = exp.n_samples, net.cmd_compute_ms.size
-    cx_ref, cv_ref, ca_ref = exp.reference.at(net.cmd_compute_ms / 1000.0)
+    computations = computation_table(exp)
     rec = SimulationResult.empty(groups, exp, B, N)
     U = np.zeros((J, B))
     side = PlantSide(exp, groups, rec, U, compiled)
@@ -438,9 +449,7 @@ def run_events(
     e = side.advance(0)
     while e < n_events:
         i = int(index[e])
-        U[i] = compute_command(
-            exp, controllers, books, rec, U, i, (cx_ref[i], cv_ref[i], ca_ref[i]), limit
-        )
+        U[i] = compute_command(exp, controllers, books, rec, U, i, computations[i], limit)
         bad = ~np.isfinite(U[i])
         if bad.any():
             rec.mark_diverged(bad & ~side.state.frozen, side.t_samples[net.cmd_sample[i]])
@@ -495,11 +504,34 @@ def nominal_actuator(exp: Experiment) -> ActuatorLimit:
 
 
 def delay_view(delays: DelayBook, U: np.ndarray, j: int):
-    """Command j's predicted delay (s), and the commands in flight at computation j
+    """Command j's predicted delay (s), the commands in flight at computation j
     (:func:`commands_in_flight`): their times from the sample instant (s, increasing) and their
-    values (B, m)."""
+    values (B, m), and the reference at the command's predicted application time."""
     index, expected = delays.in_flight.row(j)
-    return delays.pred_s[j], expected, U[index].T
+    return delays.pred_s[j], expected, U[index].T, delays.reference_ahead[j]
+
+
+def computation_table(exp: Experiment) -> list[tuple]:
+    """Per ATO computation j, what its Observation needs from the network and the reference:
+    (k, k_prev, t_s, sample_dt_s, tau_sc_s, (x_d, v_d, a_d) at t_s), k the sample it uses and
+    k_prev the one before (k itself at j = 0). Kept with the experiment for its next runs."""
+    if "computations" not in exp.derived:
+        net = exp.network
+        k = net.cmd_sample.astype(int)
+        k_prev = np.concatenate([k[:1], k[:-1]])
+        t_s = net.cmd_compute_ms / 1000.0
+        ref_now = zip(*(np.broadcast_to(a, t_s.shape) for a in exp.reference.at(t_s)))
+        exp.derived["computations"] = list(
+            zip(
+                k.tolist(),
+                k_prev.tolist(),
+                t_s.tolist(),
+                ((net.sample_ms[k] - net.sample_ms[k_prev]) / 1000.0).tolist(),
+                (net.cmd_tau_sc_ms / 1000.0).tolist(),
+                ref_now,
+            )
+        )
+    return exp.derived["computations"]
 
 
 def compute_command(
@@ -509,43 +541,40 @@ def compute_command(
     rec: SimulationResult,
     U: np.ndarray,
     j: int,
-    ref_now,
+    computation: tuple,
     actuator_limit: ActuatorLimit,
 ) -> np.ndarray:
-    """ATO computation j: every group's command for the measurement of its newest sample
-    (model.md §2, 3, 5)."""
+    """ATO computation j (``computation_table``): every group's command for the measurement of
+    its newest sample (model.md §2, 3, 5)."""
     net = exp.network
-    k = int(net.cmd_sample[j])
-    k_prev = int(net.cmd_sample[j - 1]) if j > 0 else k
-    views = {}
-    base = dict(
-        t_s=net.cmd_compute_ms[j] / 1000.0,
-        sample_dt_s=(net.sample_ms[k] - net.sample_ms[k_prev]) / 1000.0,
-        tau_sc_s=net.cmd_tau_sc_ms[j] / 1000.0,
-        reference=exp.reference,
-        eta=exp.train.eta,
-        actuator_limit=actuator_limit,
-    )
+    k, k_prev, t_s, sample_dt_s, tau_sc_s, ref_now = computation
     x_meas, v_meas = exp.sensors.measure(rec.x_m[:, k], rec.v_mps[:, k], k)
     rec.x_meas_m[:, k], rec.v_meas_mps[:, k] = x_meas, v_meas
     u = np.empty(U.shape[1])
+    views = {}
     for (controller, rows), book in zip(controllers, books):
         if id(book) not in views:
             views[id(book)] = delay_view(book, U, j)
-        tau_pred, pending_at, pending_u = views[id(book)]
+        tau_pred, pending_at, pending_u, ahead = views[id(book)]
         n = rows.stop - rows.start
         obs = Observation(
-            x_m=rec.x_meas_m[rows, k],
-            v_mps=rec.v_meas_mps[rows, k],
-            prev_v_mps=rec.v_meas_mps[rows, k_prev],
-            u_held_nkn=rec.u_applied_nkn[rows, k],
-            tau_ca_pred_s=tau_pred,
-            pending_u_nkn=pending_u[rows],
-            pending_at_s=pending_at,
-            x_ref_m=np.full(n, ref_now[0]),
-            v_ref_mps=np.full(n, ref_now[1]),
-            a_ref_mps2=np.full(n, ref_now[2]),
-            **base,
+            t_s,
+            rec.x_meas_m[rows, k],
+            rec.v_meas_mps[rows, k],
+            sample_dt_s,
+            rec.v_meas_mps[rows, k_prev],
+            rec.u_applied_nkn[rows, k],
+            tau_sc_s,
+            tau_pred,
+            pending_u[rows],
+            pending_at,
+            np.full(n, ref_now[0]),
+            np.full(n, ref_now[1]),
+            np.full(n, ref_now[2]),
+            exp.reference,
+            exp.train.eta,
+            actuator_limit,
+            ahead,
         )
         u[rows] = controller.step(obs)
         rec.f_hat_nkn[rows, k] = controller.resistance_estimate()
