@@ -19,7 +19,8 @@ from hstrain_cli.cli import app
 from hstrain_cli.control.registry import TUNABLE, get_method
 from hstrain_cli.control.space import Dimension, SearchSpace
 from hstrain_cli.errors import ScenarioError
-from hstrain_cli.experiment.tuning import tuning_problem
+from hstrain_cli.experiment.executor import InlineExecutor
+from hstrain_cli.experiment.tuning import batch_parts, tuning_problem
 from hstrain_cli.scenario import load_scenario
 
 runner = CliRunner()
@@ -78,6 +79,45 @@ def test_robust_fitness_is_the_mean_of_the_single_seed_fitnesses():
     ]
     assert not np.allclose(singles[0], singles[1])  # the seeds are different realisations
     np.testing.assert_array_equal(problem.fun(X), np.mean(singles, axis=0))
+
+
+class RecordingExecutor(InlineExecutor):
+    """Inline, but claiming ``slots`` parallel slots, and keeping the batch sizes it ran."""
+
+    def __init__(self, slots: int):
+        self.claimed, self.sizes = slots, []
+
+    @property
+    def slots(self) -> int:
+        return self.claimed
+
+    def run(self, fn, items, capture):
+        self.sizes += [len(X) for _, X in items]
+        return super().run(fn, items, capture)
+
+
+@pytest.mark.parametrize(
+    ("slots", "seeds", "sizes"),
+    [
+        (1, 1, [48]),
+        (2, 1, [24, 24]),
+        (3, 1, [16, 16, 16]),
+        (8, 1, [16, 16, 16]),
+        (2, 2, [48, 48]),
+        (3, 2, [24, 24, 24, 24]),
+    ],
+)
+def test_a_batch_is_split_over_idle_slots_without_changing_a_number(slots, seeds, sizes):
+    # a loop's run does not depend on the rest of its batch, so the parts give the same bytes;
+    # no part is smaller than MIN_PART = 16 candidates (48 // 16 = 3 parts at most)
+    sc = scenario(None, tune=SHORT)
+    executor = RecordingExecutor(slots)
+    split = tuning_problem(sc, seed=5, swarm=48, seeds=seeds, executor=executor)
+    whole = tuning_problem(sc, seed=5, swarm=48, seeds=seeds)
+    X = random_particles(split, 48)
+    assert split.per_seed(X).tobytes() == whole.per_seed(X).tobytes()
+    assert executor.sizes == sizes
+    assert batch_parts(48, seeds, slots) == len(sizes) // seeds
 
 
 def test_scenario_bounds_override_one_method_and_the_flat_form_is_an_error():

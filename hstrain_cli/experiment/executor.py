@@ -111,6 +111,11 @@ class Executor:
         """(index, result or Failure) in completion order, for at least one item."""
         raise NotImplementedError
 
+    @property
+    def slots(self) -> int:
+        """How many calls run at once (1 inline)."""
+        return 1
+
     def close(self) -> None:
         """Release workers (nothing to release by default)."""
 
@@ -156,6 +161,10 @@ class PoolExecutor(Executor):
             raise HstrainError(f"--workers: must be an integer >= 1, got {workers}")
         self.workers = workers
         self.pool = None
+
+    @property
+    def slots(self) -> int:
+        return self.workers
 
     def ensure_pool(self, n_items: int):
         """The pool, started on first use with min(workers, n_items) processes."""
@@ -244,6 +253,10 @@ class DaskExecutor(Executor):
                 f"--scheduler {address}: cannot connect to a Dask scheduler ({reason})"
             ) from None
         self.address = address
+
+    @property
+    def slots(self) -> int:
+        return max(1, sum(self.client.nthreads().values()))
 
     def run(self, fn, items, capture):
         from distributed import as_completed

@@ -117,13 +117,36 @@ class TuningProblem:
         return run_batch(self.experiments[k], [group])
 
     def per_seed(self, X: np.ndarray) -> np.ndarray:
-        """Eq. 35 of every particle on every seed, shape (seeds, P)."""
-        items = [(self.on_seed(k), np.atleast_2d(X)) for k in range(len(self.experiments))]
-        return np.array(self.executor.map(single_seed_fitness, items))
+        """Eq. 35 of every particle on every seed, shape (seeds, P).
+
+        With fewer seeds than the executor has slots, each seed's batch is cut into parts run
+        side by side: a loop's run does not depend on the others in its batch, so the
+        numbers are the same.
+        """
+        X = np.atleast_2d(X)
+        seeds = len(self.experiments)
+        parts = np.array_split(np.arange(len(X)), batch_parts(len(X), seeds, self.executor.slots))
+        items = [(self.on_seed(k), X[part]) for k in range(seeds) for part in parts]
+        results = self.executor.map(single_seed_fitness, items)
+        return np.array(
+            [np.concatenate(results[k * len(parts) : (k + 1) * len(parts)]) for k in range(seeds)]
+        )
 
     def fun(self, X: np.ndarray) -> np.ndarray:
         """Mean Eq. 35 over the seeds for every particle, shape (P,)."""
         return self.per_seed(X).mean(axis=0)
+
+
+MIN_PART = 16
+"""Fewest candidates in a part of a split batch: a batch costs a fixed time per computation
+whatever its size (docs/performance.md), so small parts waste the slots they take."""
+
+
+def batch_parts(candidates: int, seeds: int, slots: int) -> int:
+    """Parts to cut each seed's batch into so that ``seeds`` x parts fill ``slots`` (at least
+    one, none smaller than MIN_PART candidates)."""
+    wanted = -(-slots // seeds)
+    return max(1, min(wanted, candidates // MIN_PART))
 
 
 def single_seed_fitness(item: tuple[TuningProblem, np.ndarray]) -> np.ndarray:
