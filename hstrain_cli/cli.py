@@ -387,7 +387,11 @@ def tune(
     ] = None,
     workers: Annotated[
         int,
-        typer.Option("--workers", min=1, help="Processes running the seeds (1: inline)."),
+        typer.Option(
+            "--workers",
+            min=1,
+            help="Processes running each batch: its seeds, or parts of a batch (1: inline).",
+        ),
     ] = 1,
     seed: SeedOpt = None,
     duration: Annotated[
