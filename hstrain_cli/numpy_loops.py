@@ -1,4 +1,4 @@
-"""numpy's own float64 loops of ``exp`` and ``power``, callable from numba kernels.
+"""numpy's own float64 loops of ``exp``, ``power`` and ``expm1``, callable from numba kernels.
 
 numpy computes ``exp`` and ``**`` of float64 arrays with its own vectorised code (AVX-512 on
 this machine), whose last bit differs from the C library's ``exp`` and ``pow`` that numba calls
@@ -124,22 +124,27 @@ def probe_values() -> np.ndarray:
 
 
 def checked_loops():
-    """(exp loop, its data, power loop, its data), each checked against the ufunc."""
+    """(exp loop, its data, power loop, its data, expm1 loop, its data), each checked against
+    its ufunc."""
     exp_loop, exp_data = inner_loop(np.exp, "dd")
     pow_loop, pow_data = inner_loop(np.power, "ddd")
+    expm1_loop, expm1_data = inner_loop(np.expm1, "dd")
     x = probe_values()
     base = np.abs(x[::-1]) / 7.0
-    out_exp, out_pow = np.empty_like(x), np.empty_like(x)
+    out_exp, out_pow, out_expm1 = np.empty_like(x), np.empty_like(x), np.empty_like(x)
     with np.errstate(all="ignore"):
         apply_loop(exp_loop, exp_data, x, out_exp)
         apply_loop2(pow_loop, pow_data, base, x / 40.0, out_pow)
-        same = np.array_equal(out_exp, np.exp(x), equal_nan=True) and np.array_equal(
-            out_pow, base ** (x / 40.0), equal_nan=True
-        )
-    if not same:
-        raise RuntimeError(f"numpy {np.__version__}: its exp/power loops cannot be called directly")
-    return exp_loop, exp_data, pow_loop, pow_data
+        apply_loop(expm1_loop, expm1_data, x, out_expm1)
+        expected = (np.exp(x), base ** (x / 40.0), np.expm1(x))
+    for ours, theirs in zip((out_exp, out_pow, out_expm1), expected):
+        if not np.array_equal(ours, theirs, equal_nan=True):
+            raise RuntimeError(
+                f"numpy {np.__version__}: its exp/power/expm1 loops cannot be called directly"
+            )
+    return exp_loop, exp_data, pow_loop, pow_data, expm1_loop, expm1_data
 
 
 LOOPS = checked_loops()
-"""(exp loop, data, power loop, data): the argument every kernel that exponentiates takes."""
+"""(exp loop, data, power loop, data, expm1 loop, data): the argument every kernel that
+exponentiates takes."""

@@ -9,8 +9,7 @@ numpy's choices where two answers are possible (ties, NaN, signed zeros) are cop
 helpers of ``plant.kernel``, a sum over an axis runs as numpy's does, and the powers and the RBF
 exponentials are computed by numpy's own loops (``numpy_loops``: numpy's vectorised ``pow`` and
 ``exp`` can differ in the last bit from the C library's), so the results are bit for bit those
-of the NumPy forms (only a NaN's sign bit is not fixed). The rbfnn baseline's exponentials are
-still computed by its caller with numpy.
+of the NumPy forms (only a NaN's sign bit is not fixed).
 """
 
 from __future__ import annotations
@@ -19,7 +18,7 @@ import numpy as np
 from numba import njit
 
 from hstrain_cli.estimation import kernel as rbf_kernel
-from hstrain_cli.numpy_loops import apply_loop2
+from hstrain_cli.numpy_loops import apply_loop, apply_loop2
 from hstrain_cli.plant.kernel import KERNEL, actuate_one, np_clip, np_maximum, np_minimum, np_sign
 from hstrain_cli.units import KMH_PER_MPS
 
@@ -31,6 +30,7 @@ __all__ = [
     "predict_states",
     "rbfnn_adapt",
     "rbfnn_inputs",
+    "rbfnn_step",
     "smar_law",
 ]
 
@@ -293,3 +293,29 @@ def rbfnn_adapt(weights, basis, z2, decay, settled, gamma):
             weights[b, i] = decay[b] * weights[b, i] - settled[b] * forcing / gamma[b]
             products[b, i] = weights[b, i] * basis[b, i]
     return products
+
+
+@njit(**KERNEL)
+def rbfnn_step(x_ref, x, v_ref, v, a_ref, eta, dt, barrier_max, gains, centres, weights, loops):
+    """rbfnn_adaptive.RBFNNAdaptiveController.step for a batch: (u, W^T S(Z)), each (B,), the
+    weights W (B, N) advanced in place.
+
+    ``rbfnn_inputs``, then S(Z) = exp(exponent), e^(-G gamma dt) and 1 - e^(-G gamma dt) =
+    -expm1(-G gamma dt) with numpy's loops, ``rbfnn_adapt``, and the node sum of each loop as
+    numpy sums a row (``estimation.kernel.row_sum``).
+    """
+    exponent, neg_rate, z2, head = rbfnn_inputs(
+        x_ref, x, v_ref, v, a_ref, eta, dt, barrier_max, gains, centres
+    )
+    basis, decay, settled = np.empty_like(exponent), np.empty(x.size), np.empty(x.size)
+    apply_loop(loops[0], loops[1], exponent, basis)
+    apply_loop(loops[0], loops[1], neg_rate, decay)
+    apply_loop(loops[4], loops[5], neg_rate, settled)
+    for b in range(x.size):
+        settled[b] = -settled[b]
+    products = rbfnn_adapt(weights, basis, z2, decay, settled, gains[2])
+    u, output = np.empty(x.size), np.empty(x.size)
+    for b in range(x.size):
+        output[b] = rbf_kernel.row_sum(products[b])
+        u[b] = head[b] + output[b]
+    return u, output

@@ -15,6 +15,7 @@ import numpy as np
 from hstrain_cli.control import kernel
 from hstrain_cli.control.base import Observation, Stopwatch, per_loop_arrays
 from hstrain_cli.control.space import Dimension, SearchSpace
+from hstrain_cli.numpy_loops import LOOPS
 from hstrain_cli.params import check_ranges, ranged
 from hstrain_cli.units import KMH_PER_MPS, V_MAX_KMH
 
@@ -111,9 +112,8 @@ class RBFNNAdaptiveController:
     params : sequence of RBFNNAdaptiveParams
         One per loop, or one for every loop. All must share `nodes_per_axis`.
     compiled : bool
-        Run a step's arithmetic in ``kernel.rbfnn_inputs`` and ``kernel.rbfnn_adapt``, with the
-        exponentials and the node sum in numpy (True, default), or with the NumPy reference
-        below (False); the numbers are the same, bit for bit.
+        Run a step in one call of ``kernel.rbfnn_step`` (True, default), or with the NumPy
+        reference below (False); the numbers are the same, bit for bit.
 
     Notes
     -----
@@ -167,8 +167,8 @@ class RBFNNAdaptiveController:
         return (p["alpha_dot_feedforward"] * alpha_dot - feedback) / obs.eta + self._network_output
 
     def _step_compiled(self, obs: Observation) -> np.ndarray:
-        """step with the kernels: the same operations, the exponentials and the sum in numpy."""
-        exponent, neg_rate, z2, head = kernel.rbfnn_inputs(
+        """step in one call of ``kernel.rbfnn_step``: the same operations, bit for bit."""
+        u, self._network_output = kernel.rbfnn_step(
             obs.x_ref_m,
             obs.x_m,
             obs.v_ref_mps,
@@ -179,17 +179,10 @@ class RBFNNAdaptiveController:
             _BARRIER_RATIO_MAX,
             self._gains,
             self._centres,
-        )
-        products = kernel.rbfnn_adapt(
             self._weights,
-            np.exp(exponent),
-            z2,
-            np.exp(neg_rate),
-            -np.expm1(neg_rate),
-            self._p["gamma"],
+            LOOPS,
         )
-        self._network_output = np.sum(products, axis=1)
-        return head + self._network_output
+        return u
 
     def signals(self) -> dict[str, np.ndarray]:
         """No extra signals."""
