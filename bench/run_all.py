@@ -12,6 +12,7 @@ import bench_estimation  # noqa: E402
 import bench_network  # noqa: E402
 import bench_optim  # noqa: E402
 import bench_predictors  # noqa: E402
+import bench_rk4_step  # noqa: E402
 import bench_speedup  # noqa: E402
 import bench_sweep  # noqa: E402
 import bench_tuning  # noqa: E402
@@ -21,6 +22,7 @@ import bench_tuning  # noqa: E402
 if __name__ == "__main__":
     modules = (
         bench_engine,
+        bench_rk4_step,
         bench_network,
         bench_predictors,
         bench_estimation,

@@ -300,6 +300,7 @@ def integrate_compiled(exp, state: LoopState, t0_ms: int, t1_ms: int, fl: np.nda
         state.u_delivered,
         state.u_engaged,
         state.frozen,
+        state.segment,
     )
     settings = plant_settings(exp.plant, exp.scenario.actuator)
     integrate_span(
@@ -318,7 +319,10 @@ def loop_state(x_m, v_mps, u_nkn) -> LoopState:
     batch = len(x_m)
     x, v, u = (np.array(a, dtype=float) for a in (x_m, v_mps, u_nkn))
     zeros = np.zeros(batch)
-    return LoopState(x, v, u, np.zeros(batch, bool), zeros.copy(), zeros, np.zeros((0, batch)))
+    hints = np.zeros(batch, dtype=np.int64)
+    return LoopState(
+        x, v, u, np.zeros(batch, bool), zeros.copy(), zeros, np.zeros((0, batch)), hints
+    )
 
 
 @cache

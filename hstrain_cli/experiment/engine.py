@@ -82,6 +82,9 @@ class LoopState:
     awaiting: np.ndarray
     """(J, B): the force each command applied, for the lag to take up after the dead time
     (with actuator dynamics; (0, B) without): 5 MB for B = 80 on the full crh3 horizon."""
+    segment: np.ndarray
+    """Position-table segment of each loop's last RK4 step: where the compiled RK4 step looks
+    first (``plant.kernel.segment_of``); any value is correct, the NumPy engine ignores it."""
 
     @classmethod
     def initial(cls, exp: Experiment, batch: int) -> LoopState:
@@ -95,6 +98,7 @@ class LoopState:
             np.zeros(batch),
             np.zeros(batch),
             np.zeros((commands, batch)),
+            np.zeros(batch, dtype=np.int64),
         )
 
     def freeze(self, rows: np.ndarray) -> None:
@@ -351,7 +355,7 @@ class PlantSide:
             self.advance = self.advance_compiled
             self.kernel_args = (
                 self.events,
-                (st.x, st.v, st.u_applied, st.u_delivered, st.u_engaged, st.frozen),
+                (st.x, st.v, st.u_applied, st.u_delivered, st.u_engaged, st.frozen, st.segment),
                 U,
                 st.awaiting,
                 (self.t_samples, self.v_ref, self.bound_mps, float(exp.scenario.line.length_m)),

@@ -64,11 +64,11 @@ def advance(e, t_cur_ms, events, plant_state, U, awaiting, samples, record, flag
     Returns (its position, t_cur_ms, the last sample taken or -1, whether every loop is frozen at
     a sample); the position is the number of events when the run is over. ``events`` is
     (times, kinds, index); ``plant_state`` is (x, v, u_applied, u_delivered, u_engaged,
-    frozen); ``samples`` is (t_s, v_ref_mps, bound_mps, line_end_m); ``plant`` is (coupler terms,
-    settings, position table) of ``plant.kernel``.
+    frozen, segment) as ``integrate_span`` reads it; ``samples`` is (t_s, v_ref_mps, bound_mps,
+    line_end_m); ``plant`` is (coupler terms, settings, position table) of ``plant.kernel``.
     """
     times, kinds, index = events
-    x, v, u_app, u_del, u_eng, frozen = plant_state
+    x, v, u_app, u_del, u_eng, frozen, _ = plant_state
     t_samples, v_ref_mps, bound_mps, line_end_m = samples
     coupler, p, table = plant
     last_k = -1

@@ -7,8 +7,10 @@ of a dozen numpy calls per RK4 step (docs/performance.md). The NumPy functions s
 reference: every operation here is the same IEEE operation in the same order, and the helpers
 below copy numpy's choices where two answers are possible (which operand ``maximum`` returns
 on a tie, NaN propagation), so without actuator dynamics the results are bit for bit those of
-the NumPy engine. The lag's ``exp`` and ``log`` come from the C library, whose last bit can
-differ from numpy's vectorised ones (tests/test_kernel.py bounds the difference).
+the NumPy engine; the position table's segment is looked for first where the loop's last step
+found it (``segment_of``), which gives searchsorted's answer. The lag's ``exp`` and ``log``
+come from the C library, whose last bit can differ from numpy's vectorised ones
+(tests/test_kernel.py bounds the difference).
 
 Scalar settings travel in one float array indexed by the ``P_*`` constants (``plant_settings``).
 """
@@ -39,6 +41,7 @@ __all__ = [
     "np_minimum",
     "np_sign",
     "plant_settings",
+    "segment_of",
     "table_arrays",
 ]
 
@@ -67,6 +70,16 @@ __all__ = [
 
 KERNEL = {"cache": True, "error_model": "numpy"}
 """numba options of every kernel: compiled once, cached on disk; x / 0 gives inf as in numpy."""
+
+BORROWING = {**KERNEL, "_nrt": False}
+"""Options of ``integrate_span`` and what it calls: they only read arrays their caller holds and
+allocate nothing, so they run without numba's reference counts (``_nrt=False``, as numba's own
+sort and string helpers do). With them, a helper taking arrays counted each one up and down,
+atomically, at every call: most of the time of an RK4 step (docs/performance.md)."""
+
+INLINED = {**BORROWING, "inline": "always"}
+"""Options of the per-loop helpers of ``integrate_span``: inlined in numba's IR, so no call per
+loop and step passes array structures and tuples."""
 
 
 def plant_settings(plant: Plant, actuator: ActuatorParams) -> np.ndarray:
@@ -156,7 +169,7 @@ def np_sign(x):
 # --- the plant (model.md §2) -------------------------------------------------------------------
 
 
-@njit(**KERNEL)
+@njit(**BORROWING)
 def coupler_at(half_ms, coupler):
     """Plant.coupler at t = half_ms * 0.5 ms (RK4 stages fall on half milliseconds), from the terms
     (C, omega, phi) of ``resistance.coupler_terms``, summed in the same order (Eq. 3)."""
@@ -168,16 +181,45 @@ def coupler_at(half_ms, coupler):
     return total
 
 
-@njit(**KERNEL)
-def table_integral(x, edges, F_edges, ends):
-    """SegmentTable.integral: np.interp of F over the edges, linear beyond the outer ones."""
+HINT_STEPS = 2
+"""How many segments ``segment_of`` walks from its hint before it searches the whole table."""
+
+
+@njit(**INLINED)
+def segment_of(x, edges, hint):
+    """np.searchsorted(edges, x, side="right") - 1 for sorted ``edges`` (NaN last, as np.sort
+    puts it), for every x and any integer hint: the segment ``hint`` (clipped to -1..n-1) is
+    checked first, then up to HINT_STEPS segments forwards or backwards, then the binary search.
+    The comparisons are searchsorted's: an edge is at or before x if edge <= x, and a NaN x
+    lies after every edge. A loop moves a few metres per RK4 step over segments of tens to
+    hundreds of metres, so its last step's segment is nearly always the answer or next to it
+    (model.md §2)."""
+    n = edges.size
+    if x != x:
+        return n - 1
+    j = min(max(hint, -1), n - 1)
+    for _ in range(HINT_STEPS + 1):
+        if j >= 0 and not edges[j] <= x:
+            j -= 1
+        elif j + 1 < n and edges[j + 1] <= x:
+            j += 1
+        else:
+            return j
+    return np.searchsorted(edges, x, side="right") - 1
+
+
+@njit(**INLINED)
+def table_integral(x, hint, edges, F_edges, ends):
+    """SegmentTable.integral: np.interp of F over the edges, linear beyond the outer ones (the
+    segment from ``segment_of``, the same as searchsorted's); and that segment, or ``hint``
+    when x is NaN or the table empty."""
     n = edges.size
     if n == 0:
-        return ends[0] * x
+        return ends[0] * x, hint
     if x != x:
-        F = x
+        F, j = x, hint
     else:
-        j = np.searchsorted(edges, x, side="right") - 1
+        j = segment_of(x, edges, hint)
         if j < 0:
             F = F_edges[0]
         elif j >= n - 1:
@@ -195,16 +237,18 @@ def table_integral(x, edges, F_edges, ends):
         F = F + ends[0] * np_minimum(x - edges[0], 0.0)
     if ends[1] != 0.0:
         F = F + ends[1] * np_maximum(x - edges[n - 1], 0.0)
-    return F
+    return F, j
 
 
-@njit(**KERNEL)
-def rk4_one(x, v, u0, um, u1, f0, fm, f1, h_s, p, edges, F_edges, ends):
-    """train.rk4_step for one loop: forces u and coupler f_l at the start, middle and end."""
+@njit(**INLINED)
+def rk4_one(x, v, hint, u0, um, u1, f0, fm, f1, h_s, p, edges, F_edges, ends):
+    """train.rk4_step for one loop: forces u and coupler f_l at the start, middle and end; also
+    the segment of x (``table_integral``), the hint of the next step."""
     b1, c1, eta, ratio, a0 = p[P_B1], p[P_C1], p[P_ETA], p[P_FORCE_RATIO], p[P_A0]
     swept = np_maximum(h_s * v, MIN_SWEPT_M)
-    fx = table_integral(x, edges, F_edges, ends)
-    position = (table_integral(x + swept, edges, F_edges, ends) - fx) / swept
+    fx, j = table_integral(x, hint, edges, F_edges, ends)
+    fs, _ = table_integral(x + swept, j, edges, F_edges, ends)
+    position = (fs - fx) / swept
     base0 = ratio * u0 - a0 - position
     basem = ratio * um - a0 - position
     base1 = ratio * u1 - a0 - position
@@ -217,7 +261,7 @@ def rk4_one(x, v, u0, um, u1, f0, fm, f1, h_s, p, edges, F_edges, ends):
     k4 = eta * (base1 - f1 - v4 * (b1 + c1 * v4))
     x_new = x + h_s / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
     v_new = v + h_s / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    return x_new, np_maximum(v_new, 0.0)
+    return x_new, np_maximum(v_new, 0.0), j
 
 
 # --- the actuator (model.md §4) ----------------------------------------------------------------
@@ -257,7 +301,7 @@ def actuate_batch(u, v, p):
     return out
 
 
-@njit(**KERNEL)
+@njit(**BORROWING)
 def lag_piece_one(u, c, left, p):
     """actuator.lag_piece for one loop: the new force and the time left (model.md §4)."""
     rate = p[P_RATE_NKN_PER_S]
@@ -283,7 +327,7 @@ def lag_piece_one(u, c, left, p):
     return moved, (left - end if reached else 0.0)
 
 
-@njit(**KERNEL)
+@njit(**BORROWING)
 def deliver_one(u, c, dt, p):
     """actuator.deliver for one loop: the force dt after it was u, under the lag input c
     (model.md §4)."""
@@ -298,15 +342,17 @@ def deliver_one(u, c, dt, p):
 # --- a span between two events -------------------------------------------------------------------
 
 
-@njit(**KERNEL)
+@njit(**BORROWING)
 def integrate_span(state, t0_ms, t1_ms, coupler, p, table):
     """engine.integrate: every non-frozen loop from t0 to t1 in RK4 steps of at most 64 ms, in
     place; f_l at each stage time, the lag's force too (model.md §2, §4).
 
-    ``state`` is (x, v, u_applied, u_delivered, u_engaged, frozen), each (B,); ``coupler``
-    is ``coupler_arrays``, ``table`` is ``table_arrays``.
+    ``state`` is (x, v, u_applied, u_delivered, u_engaged, frozen, segment), each (B,), where
+    ``segment`` is each loop's position-table segment of the last step, the hint of the next
+    (any integers will do: a wrong hint costs time, not bits); ``coupler`` is
+    ``coupler_arrays``, ``table`` is ``table_arrays``.
     """
-    x, v, u_app, u_del, u_eng, frozen = state
+    x, v, u_app, u_del, u_eng, frozen, segment = state
     edges, F_edges, ends = table
     span = t1_ms - t0_ms
     steps = -(-span // MAX_STEP_MS)
@@ -325,10 +371,12 @@ def integrate_span(state, t0_ms, t1_ms, coupler, p, table):
                 u = u_del[b]
                 um = deliver_one(u, u_eng[b], 0.5 * h_s, p)
                 u1 = deliver_one(u, u_eng[b], 1.0 * h_s, p)
-                x[b], v[b] = rk4_one(
-                    x[b], v[b], u, um, u1, f0, fm, f1, h_s, p, edges, F_edges, ends
+                x[b], v[b], segment[b] = rk4_one(
+                    x[b], v[b], segment[b], u, um, u1, f0, fm, f1, h_s, p, edges, F_edges, ends
                 )
                 u_del[b] = u1
             else:
                 u = u_app[b]
-                x[b], v[b] = rk4_one(x[b], v[b], u, u, u, f0, fm, f1, h_s, p, edges, F_edges, ends)
+                x[b], v[b], segment[b] = rk4_one(
+                    x[b], v[b], segment[b], u, u, u, f0, fm, f1, h_s, p, edges, F_edges, ends
+                )
