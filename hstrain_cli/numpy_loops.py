@@ -101,7 +101,7 @@ def inner_loop(ufunc: np.ufunc, types: str):
     raise RuntimeError(f"numpy {np.__version__}: np.{ufunc.__name__} has no {types} loop")
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def apply_loop(loop, data, x, out):
     """out[i] = f(x[i]) for the (n,) or C-contiguous arrays x and out with numpy's loop of f."""
     x_step = x.strides[-1] if x.ndim == 1 else x.itemsize
@@ -109,7 +109,7 @@ def apply_loop(loop, data, x, out):
     call_loop(loop, data, out.size, (x.ctypes.data, out.ctypes.data), (x_step, out_step))
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def apply_loop2(loop, data, a, b, out):
     """out[i] = f(a[i], b[i]) for (n,) arrays with numpy's loop of the binary f."""
     pointers = (a.ctypes.data, b.ctypes.data, out.ctypes.data)

@@ -19,7 +19,15 @@ from numba import njit
 
 from hstrain_cli.estimation import kernel as rbf_kernel
 from hstrain_cli.numpy_loops import apply_loop, apply_loop2
-from hstrain_cli.plant.kernel import KERNEL, actuate_one, np_clip, np_maximum, np_minimum, np_sign
+from hstrain_cli.plant.kernel import (
+    INLINED,
+    KERNEL,
+    actuate_one,
+    np_clip,
+    np_maximum,
+    np_minimum,
+    np_sign,
+)
 from hstrain_cli.units import KMH_PER_MPS
 
 __all__ = [
@@ -41,7 +49,7 @@ EX_FLOOR_M = 1e-9
 # --- delay compensation (model.md §5) ----------------------------------------------------------
 
 
-@njit(**KERNEL)
+@njit(**INLINED)
 def constant_accel_one(x, v, a, dt):
     """compensation.constant_accel for one loop: a braking train moves only until v / |a|."""
     t = np_minimum(dt, v / -a) if a < 0 else dt

@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit
 
 from hstrain_cli.numpy_loops import apply_loop
-from hstrain_cli.plant.kernel import KERNEL, np_maximum
+from hstrain_cli.plant.kernel import INLINED, KERNEL, np_maximum
 
 __all__ = ["ALL_ROWS", "exponents", "predict", "predict_sum", "row_sum", "update", "update_rows"]
 
@@ -30,7 +30,7 @@ ALL_ROWS = np.empty(0, dtype=np.int64)
 """The ``rows`` argument that goes with ``every = True``."""
 
 
-@njit(**KERNEL)
+@njit(**INLINED)
 def block_sum(a, lo, n):
     """numpy's pairwise sum of a[lo:lo + n] for n <= PW_BLOCKSIZE (no split).
 
@@ -103,7 +103,7 @@ def split_sum(a, lo, n):
         top += 1
 
 
-@njit(**KERNEL)
+@njit(**INLINED)
 def row_sum(a):
     """``a.sum()`` of a 1-D float array as numpy's add.reduce computes it: 0 + the pairwise
     sum of ``DOUBLE_pairwise_sum`` (numpy/_core/src/umath/loops_utils.h.src).
@@ -116,7 +116,7 @@ def row_sum(a):
     return 0.0 + split_sum(a, 0, a.size)
 
 
-@njit(**KERNEL)
+@njit(**INLINED)
 def row(i, rows, every):
     """The network of row i of a compact selection."""
     return i if every else rows[i]

@@ -267,7 +267,7 @@ def rk4_one(x, v, hint, u0, um, u1, f0, fm, f1, h_s, p, edges, F_edges, ends):
 # --- the actuator (model.md §4) ----------------------------------------------------------------
 
 
-@njit(**KERNEL)
+@njit(**INLINED)
 def actuate_one(u, v, p):
     """actuator.actuate for one loop: Eq. 36, then the traction and brake envelopes."""
     weight = p[P_WEIGHT_KN]
