@@ -10,14 +10,14 @@ interleaved, on identical inputs: impso-nftsm's Eq. 35 problem on the bundled cr
   and, in a second process on the same cache directory, with a warm one;
 - best of ``--repeat`` batches of 1 and of 80 candidates; one tune iteration is one batch of 80,
   and the 80 x 80 tune is extrapolated as 80 iterations;
-- the 3-seed problem on a pool of 2 processes: the best of ``--repeat`` batches of 80 after a
-  warm-up, x 80;
+- the 1-seed and the 3-seed problems on a pool of 2 processes: the best of ``--repeat`` batches
+  of 80 after a warm-up, x 80 (the tree after cuts the one seed's batch in two halves);
 - ``hstrain_cli.simulate`` of crh3: the process's first call and the best of ``--repeat``;
 - cProfile self seconds of one batch of 80 per room (profile_rooms.room_seconds).
 
 The tables put the issue's targets beside the figures (batch of 80 >= 4.5x faster, 80 x 80 tune
-<= 60 s, 3 seeds <= 180 s, simulate < 1 s after the first call). The machine may be shared: the
-load average is printed at start and end. Nothing is asserted.
+<= 60 s inline or on 2 processes, 3 seeds <= 180 s, simulate < 1 s after the first call). The
+machine may be shared: the load average is printed at start and end. Nothing is asserted.
 
 Run: ``python bench/bench_speedup.py [--base COMMIT] [--repeat N] [--quick] [--skip-profile]``
 (``--quick``: a 60 s horizon, a check of the script in about a minute; ``make bench`` runs the
@@ -65,7 +65,13 @@ ROWS = (
         "<= 60 s",
         lambda b, a: a <= 60,
     ),
-    ("seeds3_first_call_s", "3 seeds, 2 processes: first fun(X[:1])", "", None),
+    (
+        "tune_1seed_pool_80x80_s",
+        "tune 80 x 80, 2 processes (80 x batch of 80 on the pool, extrapolated)",
+        "<= 60 s",
+        lambda b, a: a <= 60,
+    ),
+    ("seeds3_first_call_s", "3 seeds, 2 processes: first fun(X) (pool start)", "", None),
     (
         "tune_3seeds_80x80_s",
         "tune 3 seeds 80 x 80, 2 processes (80 x batch of 80, extrapolated)",
@@ -119,6 +125,7 @@ def measure(trees: dict[str, Path], envs: dict[str, dict], args: argparse.Namesp
     steps = [
         "tune",
         "first-call",
+        "seeds1",
         "seeds3",
         "simulate",
         *([] if args.skip_profile else ["profile"]),
@@ -139,6 +146,8 @@ def measure(trees: dict[str, Path], envs: dict[str, dict], args: argparse.Namesp
         fig["iteration_s"] = fig.pop("batch_80_s")
         fig["tune_80x80_s"] = ITERATIONS * fig["iteration_s"]
         fig["tune_3seeds_80x80_s"] = ITERATIONS * fig.pop("seeds3_batch_80_s")
+        fig["tune_1seed_pool_80x80_s"] = ITERATIONS * fig.pop("seeds1_batch_80_s")
+        del fig["seeds1_first_call_s"]
     return figures
 
 

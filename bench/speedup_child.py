@@ -9,8 +9,9 @@ Only API present before and after the engine work is used. Measurements (``--wha
   ``default_rng(0)``): a first ``fun(X[:1])`` (numba compilation, if any), then the best of
   ``--repeat`` calls of ``fun(X[:1])`` and of ``fun(X)``;
 - ``first-call``: the first ``fun(X[:1])`` only (run after ``tune`` on the same numba cache);
-- ``seeds3``: the 3-seed problem on a pool of 2 processes: a ``fun(X[:1])`` (the pool starts),
-  then the best of ``--repeat`` calls of ``fun(X)``;
+- ``seeds1``, ``seeds3``: the 1- and 3-seed problems on a pool of 2 processes: a ``fun(X)``
+  (the pool starts), then the best of ``--repeat`` calls of ``fun(X)`` (a tree that cuts a
+  batch into parts for idle workers runs the one seed's batch as two halves);
 - ``simulate``: ``hstrain_cli.simulate`` of crh3, first call, then the best of ``--repeat``;
 - ``profile``: cProfile self seconds of ``fun(X)`` per room (profile_rooms), after a warm-up.
 
@@ -34,7 +35,7 @@ __all__ = ["main"]
 
 SCENARIO, SEED, CANDIDATES, CANDIDATE_SEED = "crh3", 42, 80, 0
 QUICK_HORIZON_S = 60.0
-MEASUREMENTS = ("tune", "first-call", "seeds3", "simulate", "profile")
+MEASUREMENTS = ("tune", "first-call", "seeds1", "seeds3", "simulate", "profile")
 
 
 def timed(fn, *args) -> float:
@@ -88,17 +89,17 @@ def measure_tune(scenario, repeat: int, first_only: bool) -> dict:
     return out
 
 
-def measure_seeds3(scenario, repeat: int) -> dict:
-    """The best 80-candidate batch of the 3-seed problem on two processes, after a warm-up
-    (which starts the pool)."""
+def measure_pool(scenario, repeat: int, seeds: int) -> dict:
+    """The best 80-candidate batch of the ``seeds``-seed problem on two processes, after a
+    warm-up on all 80 (which starts the pool and loads the kernels in every worker)."""
     from hstrain_cli.experiment.executor import PoolExecutor
 
     with PoolExecutor(2) as executor:
-        problem, X = problem_and_candidates(scenario, seeds=3, executor=executor)
-        warm_up_s = timed(problem.fun, X[:1])
+        problem, X = problem_and_candidates(scenario, seeds=seeds, executor=executor)
+        warm_up_s = timed(problem.fun, X)
         return {
-            "seeds3_first_call_s": warm_up_s,
-            "seeds3_batch_80_s": best_of(repeat, problem.fun, X),
+            f"seeds{seeds}_first_call_s": warm_up_s,
+            f"seeds{seeds}_batch_80_s": best_of(repeat, problem.fun, X),
         }
 
 
@@ -131,8 +132,8 @@ def main(argv: list[str] | None = None) -> None:
     scenario = scenario_of(hs, args.quick)
     if args.what in ("tune", "first-call"):
         out |= measure_tune(scenario, args.repeat, first_only=args.what == "first-call")
-    elif args.what == "seeds3":
-        out |= measure_seeds3(scenario, args.repeat)
+    elif args.what in ("seeds1", "seeds3"):
+        out |= measure_pool(scenario, args.repeat, int(args.what[-1]))
     elif args.what == "simulate":
         out |= measure_simulate(hs, scenario, args.repeat)
     else:
