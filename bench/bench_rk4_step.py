@@ -13,6 +13,7 @@ import numpy as np
 from numba import njit
 
 from hstrain_cli.experiment.build import build_experiment
+from hstrain_cli.numpy_loops import LOOPS
 from hstrain_cli.plant.kernel import coupler_arrays, integrate_span, plant_settings, table_arrays
 from hstrain_cli.scenario import load_scenario
 
@@ -25,13 +26,13 @@ BATCH, CALLS, SPAN_MS = 80, 25_000, 30
 def spans(state, calls, coupler, p, table):
     """``calls`` spans of SPAN_MS in one kernel call."""
     for i in range(calls):
-        integrate_span(state, SPAN_MS * i, SPAN_MS * (i + 1), coupler, p, table)
+        integrate_span(state, SPAN_MS * i, SPAN_MS * (i + 1), coupler, p, table, LOOPS)
 
 
 def from_python(state, calls, coupler, p, table):
     """``calls`` spans of SPAN_MS, one Python call each."""
     for i in range(calls):
-        integrate_span(state, SPAN_MS * i, SPAN_MS * (i + 1), coupler, p, table)
+        integrate_span(state, SPAN_MS * i, SPAN_MS * (i + 1), coupler, p, table, LOOPS)
 
 
 def fresh_state() -> tuple[np.ndarray, ...]:

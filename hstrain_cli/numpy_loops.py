@@ -1,4 +1,5 @@
-"""numpy's own float64 loops of ``exp``, ``power`` and ``expm1``, callable from numba kernels.
+"""numpy's own float64 loops of ``exp``, ``power``, ``expm1``, ``log`` and ``sin``, callable from
+numba kernels.
 
 numpy computes ``exp`` and ``**`` of float64 arrays with its own vectorised code (AVX-512 on
 this machine), whose last bit differs from the C library's ``exp`` and ``pow`` that numba calls
@@ -8,7 +9,7 @@ loop. A ufunc keeps its loops in its C structure (``PyUFuncObject`` of numpy's C
 ``functions``, ``data``, ``ntypes``, ``types``); ``inner_loop`` reads the pointer of one type
 signature from it, and checks that calling it reproduces the ufunc on a probe of values.
 
-A loop travels into a kernel as its address, an integer argument (``LOOPS``), and is called
+A loop travels into a kernel as its address, an integer argument (in ``LOOPS``), and is called
 through ``call_loop``; never as a global: a cached kernel must not hold the address numpy had in
 the process that compiled it (docs/performance.md), and an integer crosses into a kernel about
 ten times faster than a ctypes function object.
@@ -24,7 +25,18 @@ from numba import njit, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-__all__ = ["LOOPS", "apply_loop", "apply_loop2", "inner_loop"]
+__all__ = [
+    "EXP",
+    "EXPM1",
+    "LOG",
+    "LOOPS",
+    "POWER",
+    "SIN",
+    "apply_loop",
+    "apply_loop2",
+    "inner_loop",
+    "loop_one",
+]
 
 
 @intrinsic
@@ -58,6 +70,39 @@ def call_loop(typingctx, address, data, n, pointers, steps):
         loop = builder.inttoptr(llargs[0], loop_type.as_pointer())
         builder.call(loop, [args, dims, strides, builder.inttoptr(llargs[1], byte_pointer)])
         return context.get_dummy_value()
+
+    return signature, codegen
+
+
+@intrinsic
+def call_loop_one(typingctx, address, data, x):
+    """f(x) for one float64 x with the ufunc inner loop at ``address`` (n = 1, the operands on
+    the stack)."""
+    signature = types.float64(address, data, x)
+
+    def codegen(context, builder, sig, llargs):
+        byte_pointer = ir.IntType(8).as_pointer()
+        intp = context.get_value_type(types.intp)
+        double = ir.DoubleType()
+        values = cgutils.alloca_once(builder, double, size=2)
+        builder.store(llargs[2], values)
+        output = builder.gep(values, [ir.Constant(intp, 1)])
+        args = cgutils.alloca_once(builder, byte_pointer, size=2)
+        builder.store(builder.bitcast(values, byte_pointer), args)
+        builder.store(
+            builder.bitcast(output, byte_pointer), builder.gep(args, [ir.Constant(intp, 1)])
+        )
+        dims = cgutils.alloca_once_value(builder, ir.Constant(intp, 1))
+        strides = cgutils.alloca_once(builder, intp, size=2)
+        for a in range(2):
+            builder.store(ir.Constant(intp, 8), builder.gep(strides, [ir.Constant(intp, a)]))
+        loop_type = ir.FunctionType(
+            ir.VoidType(),
+            [byte_pointer.as_pointer(), intp.as_pointer(), intp.as_pointer(), byte_pointer],
+        )
+        loop = builder.inttoptr(llargs[0], loop_type.as_pointer())
+        builder.call(loop, [args, dims, strides, builder.inttoptr(llargs[1], byte_pointer)])
+        return builder.load(output)
 
     return signature, codegen
 
@@ -101,19 +146,32 @@ def inner_loop(ufunc: np.ufunc, types: str):
     raise RuntimeError(f"numpy {np.__version__}: np.{ufunc.__name__} has no {types} loop")
 
 
+EXP, POWER, EXPM1, LOG, SIN = range(0, 10, 2)
+"""Where each function's loop address sits in ``LOOPS`` (its data follows it)."""
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def loop_one(loops, which, x):
+    """f(x) of one float64 with numpy's loop of f = ``which`` (EXP, LOG, ...) of ``loops``."""
+    return call_loop_one(loops[which], loops[which + 1], x)
+
+
 @njit(cache=True, _nrt=False)
-def apply_loop(loop, data, x, out):
-    """out[i] = f(x[i]) for the (n,) or C-contiguous arrays x and out with numpy's loop of f."""
+def apply_loop(loops, which, x, out):
+    """out[i] = f(x[i]) for the (n,) or C-contiguous arrays x and out with numpy's loop of the
+    unary f = ``which`` of ``loops``."""
     x_step = x.strides[-1] if x.ndim == 1 else x.itemsize
     out_step = out.strides[-1] if out.ndim == 1 else out.itemsize
-    call_loop(loop, data, out.size, (x.ctypes.data, out.ctypes.data), (x_step, out_step))
+    pointers, steps = (x.ctypes.data, out.ctypes.data), (x_step, out_step)
+    call_loop(loops[which], loops[which + 1], out.size, pointers, steps)
 
 
 @njit(cache=True, _nrt=False)
-def apply_loop2(loop, data, a, b, out):
-    """out[i] = f(a[i], b[i]) for (n,) arrays with numpy's loop of the binary f."""
+def apply_loop2(loops, which, a, b, out):
+    """out[i] = f(a[i], b[i]) for (n,) arrays with numpy's loop of the binary f = ``which``."""
     pointers = (a.ctypes.data, b.ctypes.data, out.ctypes.data)
-    call_loop(loop, data, out.size, pointers, (a.strides[0], b.strides[0], out.strides[0]))
+    steps = (a.strides[0], b.strides[0], out.strides[0])
+    call_loop(loops[which], loops[which + 1], out.size, pointers, steps)
 
 
 def probe_values() -> np.ndarray:
@@ -123,28 +181,41 @@ def probe_values() -> np.ndarray:
     return np.concatenate([wide, [0.0, -0.0, np.inf, -np.inf, np.nan, 1e-300, -1e-300]])
 
 
-def checked_loops():
-    """(exp loop, its data, power loop, its data, expm1 loop, its data), each checked against
-    its ufunc."""
-    exp_loop, exp_data = inner_loop(np.exp, "dd")
-    pow_loop, pow_data = inner_loop(np.power, "ddd")
-    expm1_loop, expm1_data = inner_loop(np.expm1, "dd")
+UNARY = ((EXP, np.exp), (EXPM1, np.expm1), (LOG, np.log), (SIN, np.sin))
+"""The unary loops of LOOPS and their ufuncs."""
+
+
+def checked_loops() -> tuple[int, ...]:
+    """LOOPS: the loop and data addresses of exp, power, expm1, log and sin, each loop checked
+    against its ufunc on arrays and on one value at a time."""
+    found = {EXP: inner_loop(np.exp, "dd"), POWER: inner_loop(np.power, "ddd")}
+    found |= {which: inner_loop(ufunc, "dd") for which, ufunc in UNARY}
+    loops = tuple(address for which in sorted(found) for address in found[which])
     x = probe_values()
     base = np.abs(x[::-1]) / 7.0
-    out_exp, out_pow, out_expm1 = np.empty_like(x), np.empty_like(x), np.empty_like(x)
     with np.errstate(all="ignore"):
-        apply_loop(exp_loop, exp_data, x, out_exp)
-        apply_loop2(pow_loop, pow_data, base, x / 40.0, out_pow)
-        apply_loop(expm1_loop, expm1_data, x, out_expm1)
-        expected = (np.exp(x), base ** (x / 40.0), np.expm1(x))
-    for ours, theirs in zip((out_exp, out_pow, out_expm1), expected):
-        if not np.array_equal(ours, theirs, equal_nan=True):
-            raise RuntimeError(
-                f"numpy {np.__version__}: its exp/power/expm1 loops cannot be called directly"
-            )
-    return exp_loop, exp_data, pow_loop, pow_data, expm1_loop, expm1_data
+        for which, ufunc in UNARY:
+            operand = base if ufunc is np.log else x
+            out = np.empty_like(x)
+            apply_loop(loops, which, operand, out)
+            one = np.array([loop_one(loops, which, value) for value in operand[::97]])
+            expected = ufunc(operand)
+            if not (same(out, expected) and same(one, expected[::97])):
+                raise RuntimeError(
+                    f"numpy {np.__version__}: its {ufunc.__name__} loop cannot be called directly"
+                )
+        out = np.empty_like(x)
+        apply_loop2(loops, POWER, base, x / 40.0, out)
+        if not same(out, base ** (x / 40.0)):
+            raise RuntimeError(f"numpy {np.__version__}: its power loop cannot be called directly")
+    return loops
+
+
+def same(ours: np.ndarray, theirs: np.ndarray) -> bool:
+    """The same values, NaN where the other has NaN."""
+    return np.array_equal(ours, theirs, equal_nan=True)
 
 
 LOOPS = checked_loops()
-"""(exp loop, data, power loop, data, expm1 loop, data): the argument every kernel that
-exponentiates takes."""
+"""The argument of every kernel that calls one of numpy's loops (``apply_loop``, ``loop_one``
+with EXP, POWER, EXPM1, LOG or SIN)."""

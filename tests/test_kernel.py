@@ -1,21 +1,21 @@
 """The compiled plant side against its NumPy reference (docs/performance.md, model.md §2, §4).
 
-Without actuator dynamics the kernel performs the reference's IEEE operations in the same
-order, so whole closed-loop runs agree bit for bit, freezing and end-of-line included. The
-lag's exp and log come from the C library in the kernel and from numpy's vectorised code in
-the reference: those differ in the last bit, and the tests bound what that does.
+The kernel performs the reference's IEEE operations in the same order, the lag's exp and log
+with numpy's own loops (numpy_loops), so whole closed-loop runs agree bit for bit, actuator
+dynamics, freezing and end-of-line included.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from closed_loop_helpers import LEVEL_STRAIGHT, PER_LOOP, result_arrays, scenario
+from closed_loop_helpers import LEVEL_STRAIGHT, result_arrays, scenario
 
 from hstrain_cli.control.registry import METHODS
 from hstrain_cli.experiment.build import build_experiment
 from hstrain_cli.experiment.engine import DelayBook, commands_in_flight, coupler_grid, run_batch
 from hstrain_cli.experiment.runs import method_group
+from hstrain_cli.numpy_loops import LOOPS
 from hstrain_cli.plant.actuator import ActuatorParams, actuate, deliver
 from hstrain_cli.plant.kernel import (
     actuate_batch,
@@ -66,18 +66,14 @@ def test_without_lags_the_kernel_gives_the_reference_bit_for_bit(tables) -> None
         assert compiled.end_of_line.any()
 
 
-def test_with_actuator_dynamics_the_kernel_stays_within_rounding_of_the_reference() -> None:
+def test_with_actuator_dynamics_the_kernel_gives_the_reference_bit_for_bit() -> None:
+    # lags, dead time, jerk limit, sensor noise, bursty loss: the realistic train, 20 s
     sc = load_scenario("crh3_realistic", overrides={"simulation": {"duration_s": 20.0}})
     assert sc.actuator.dynamic
     compiled, reference = both_engines(sc, seed=1)
-    for name in PER_LOOP:
-        ours, theirs = getattr(compiled, name), getattr(reference, name)
-        if ours.dtype == bool:
-            assert np.array_equal(ours, theirs), name
-            continue
-        assert np.array_equal(np.isnan(ours), np.isnan(theirs)), name
-        scale = np.nanmax(np.abs(theirs), axis=-1, keepdims=True, initial=1e-300)
-        assert np.nanmax(np.abs(ours - theirs) / scale, initial=0.0) < 1e-9, name
+    ours, theirs = result_arrays(compiled), result_arrays(reference)
+    for name in ours:
+        assert ours[name].tobytes() == theirs[name].tobytes(), name
 
 
 def test_actuate_batch_is_actuate_bit_for_bit() -> None:
@@ -106,7 +102,7 @@ def test_actuate_batch_is_actuate_bit_for_bit() -> None:
     ],
     ids=["lags", "lags-and-jerk", "jerk-only"],
 )
-def test_the_kernel_lag_is_the_reference_lag_within_rounding(params) -> None:
+def test_the_kernel_lag_is_the_reference_lag_bit_for_bit(params) -> None:
     rng = np.random.default_rng(1)
     u, c = rng.normal(0.0, 30.0, (2, 5000))
     c[:500] = 0.0
@@ -115,9 +111,8 @@ def test_the_kernel_lag_is_the_reference_lag_within_rounding(params) -> None:
     exp = build_experiment(scenario(1.0))
     settings = plant_settings(exp.plant, params)
     expected = deliver(u, c, dt, params)
-    got = np.array([deliver_one(a, b, h, settings) for a, b, h in zip(u, c, dt, strict=True)])
-    assert np.abs(got - expected).max() < 1e-12 * np.abs(expected).max()
-    assert np.mean(got == expected) > 0.9
+    got = np.array([deliver_one(*args, settings, LOOPS) for args in zip(u, c, dt, strict=True)])
+    assert got.tobytes() == expected.tobytes()
 
 
 @pytest.mark.parametrize(
@@ -147,6 +142,6 @@ def test_the_kernel_coupler_force_is_the_grid_of_the_numpy_engine_bit_for_bit() 
     assert exp.train.coupler_amplitude_m.min() > 0
     grid = coupler_grid(exp, 30_000)
     terms = coupler_arrays(exp.plant)
-    got = np.array([coupler_at(m, terms) for m in range(grid.size)])
+    got = np.array([coupler_at(m, terms, LOOPS) for m in range(grid.size)])
     assert got.tobytes() == grid.tobytes()
     assert np.ptp(grid) > 0.0

@@ -13,6 +13,7 @@ from scipy.integrate import solve_ivp
 from hstrain_cli.experiment.build import build_experiment, seed_streams
 from hstrain_cli.experiment.engine import LoopGroup, LoopState, coupler_grid, integrate, run_batch
 from hstrain_cli.experiment.runs import simulate
+from hstrain_cli.numpy_loops import LOOPS
 from hstrain_cli.plant.actuator import (
     ActuatorParams,
     actuate,
@@ -304,7 +305,13 @@ def integrate_compiled(exp, state: LoopState, t0_ms: int, t1_ms: int, fl: np.nda
     )
     settings = plant_settings(exp.plant, exp.scenario.actuator)
     integrate_span(
-        plant_state, t0_ms, t1_ms, coupler_arrays(exp.plant), settings, table_arrays(exp.plant)
+        plant_state,
+        t0_ms,
+        t1_ms,
+        coupler_arrays(exp.plant),
+        settings,
+        table_arrays(exp.plant),
+        LOOPS,
     )
 
 

@@ -13,6 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hstrain_cli.experiment.build import build_experiment
+from hstrain_cli.numpy_loops import LOOPS
 from hstrain_cli.plant.kernel import (
     coupler_arrays,
     integrate_span,
@@ -117,7 +118,7 @@ def test_a_span_from_wrong_hints_is_bit_for_bit_the_span_from_right_ones() -> No
             hints,
         )
         for t_ms in range(0, 6000, 50):
-            integrate_span(state, t_ms, t_ms + 50, coupler, p, table)
+            integrate_span(state, t_ms, t_ms + 50, coupler, p, table, LOOPS)
         finals.append(state)
     (x_a, v_a, *_, seg_a), (x_b, v_b, *_, seg_b) = finals
     assert x_a.tobytes() == x_b.tobytes() and v_a.tobytes() == v_b.tobytes()

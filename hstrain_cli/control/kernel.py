@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit
 
 from hstrain_cli.estimation import kernel as rbf_kernel
-from hstrain_cli.numpy_loops import apply_loop, apply_loop2
+from hstrain_cli.numpy_loops import EXP, EXPM1, POWER, apply_loop, apply_loop2
 from hstrain_cli.plant.kernel import (
     INLINED,
     KERNEL,
@@ -101,11 +101,10 @@ def nftsm_powers(e_x, g1, g2, loops):
         g1_less[b] = g1[b] - 1.0
         g2_less[b] = g2[b] - 1.0
     powers = (np.empty(n), np.empty(n), np.empty(n), np.empty(n))
-    pow_loop, data = loops[2], loops[3]
-    apply_loop2(pow_loop, data, magnitude, g1, powers[0])
-    apply_loop2(pow_loop, data, magnitude, g2, powers[1])
-    apply_loop2(pow_loop, data, floored, g1_less, powers[2])
-    apply_loop2(pow_loop, data, floored, g2_less, powers[3])
+    apply_loop2(loops, POWER, magnitude, g1, powers[0])
+    apply_loop2(loops, POWER, magnitude, g2, powers[1])
+    apply_loop2(loops, POWER, floored, g1_less, powers[2])
+    apply_loop2(loops, POWER, floored, g2_less, powers[3])
     return powers
 
 
@@ -316,9 +315,9 @@ def rbfnn_step(x_ref, x, v_ref, v, a_ref, eta, dt, barrier_max, gains, centres, 
         x_ref, x, v_ref, v, a_ref, eta, dt, barrier_max, gains, centres
     )
     basis, decay, settled = np.empty_like(exponent), np.empty(x.size), np.empty(x.size)
-    apply_loop(loops[0], loops[1], exponent, basis)
-    apply_loop(loops[0], loops[1], neg_rate, decay)
-    apply_loop(loops[4], loops[5], neg_rate, settled)
+    apply_loop(loops, EXP, exponent, basis)
+    apply_loop(loops, EXP, neg_rate, decay)
+    apply_loop(loops, EXPM1, neg_rate, settled)
     for b in range(x.size):
         settled[b] = -settled[b]
     products = rbfnn_adapt(weights, basis, z2, decay, settled, gains[2])

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from hstrain_cli.numpy_loops import apply_loop
+from hstrain_cli.numpy_loops import EXP, apply_loop
 from hstrain_cli.plant.kernel import INLINED, KERNEL, np_maximum
 
 __all__ = ["ALL_ROWS", "exponents", "predict", "predict_sum", "row_sum", "update", "update_rows"]
@@ -204,7 +204,7 @@ def gaussians(v_mps, z_per_mps, centres, widths, rows, every, loops):
     """u = (z - c) / b and phi = exp(-u^2 / 2), each (n, K), with numpy's ``exp`` (model.md §6)."""
     u, half_u2 = exponents(v_mps, z_per_mps, centres, widths, rows, every)
     phi = np.empty_like(half_u2)
-    apply_loop(loops[0], loops[1], half_u2, phi)
+    apply_loop(loops, EXP, half_u2, phi)
     return u, phi
 
 

@@ -28,6 +28,7 @@ from hstrain_cli.experiment.kernel import APPLY, COMPUTE, ENGAGE, SAMPLE
 from hstrain_cli.experiment.result import SimulationResult
 from hstrain_cli.network.mvb import NetworkRealisation, applied_command_schedule
 from hstrain_cli.network.predictor import PREDICTORS, make_predictor
+from hstrain_cli.numpy_loops import LOOPS
 from hstrain_cli.plant.actuator import actuate, deliver
 from hstrain_cli.plant.kernel import coupler_arrays, plant_settings, table_arrays
 from hstrain_cli.plant.train import HALF_MS_S, MAX_STEP_MS, rk4_step
@@ -376,6 +377,7 @@ class PlantSide:
                     coupler_arrays(exp.plant),
                     plant_settings(exp.plant, exp.scenario.actuator),
                     table_arrays(exp.plant),
+                    LOOPS,
                 ),
             )
         else:

@@ -65,19 +65,20 @@ def advance(e, t_cur_ms, events, plant_state, U, awaiting, samples, record, flag
     a sample); the position is the number of events when the run is over. ``events`` is
     (times, kinds, index); ``plant_state`` is (x, v, u_applied, u_delivered, u_engaged,
     frozen, segment) as ``integrate_span`` reads it; ``samples`` is (t_s, v_ref_mps, bound_mps,
-    line_end_m); ``plant`` is (coupler terms, settings, position table) of ``plant.kernel``.
+    line_end_m); ``plant`` is (coupler terms, settings, position table) of ``plant.kernel`` and
+    ``numpy_loops.LOOPS``.
     """
     times, kinds, index = events
     x, v, u_app, u_del, u_eng, frozen, _ = plant_state
     t_samples, v_ref_mps, bound_mps, line_end_m = samples
-    coupler, p, table = plant
+    coupler, p, table, loops = plant
     last_k = -1
     while e < times.size:
         t_ms, kind, i = times[e], kinds[e], index[e]
         if kind == COMPUTE:
             return e, t_cur_ms, last_k, False
         if t_ms > t_cur_ms:
-            integrate_span(plant_state, t_cur_ms, t_ms, coupler, p, table)
+            integrate_span(plant_state, t_cur_ms, t_ms, coupler, p, table, loops)
             t_cur_ms = t_ms
         if kind == APPLY:
             apply_command(i, U, x, v, u_app, u_del, frozen, awaiting, p)

@@ -6,11 +6,12 @@ written for one loop at a time so that a whole span between two events costs one
 of a dozen numpy calls per RK4 step (docs/performance.md). The NumPy functions stay the
 reference: every operation here is the same IEEE operation in the same order, and the helpers
 below copy numpy's choices where two answers are possible (which operand ``maximum`` returns
-on a tie, NaN propagation), so without actuator dynamics the results are bit for bit those of
-the NumPy engine; the position table's segment is looked for first where the loop's last step
-found it (``segment_of``), which gives searchsorted's answer. The lag's ``exp`` and ``log``
-come from the C library, whose last bit can differ from numpy's vectorised ones
-(tests/test_kernel.py bounds the difference).
+on a tie, NaN propagation), the lag's ``exp`` and ``log`` and the coupler's ``sin`` are numpy's
+own loops
+(``numpy_loops``: the C library's can differ in the last bit), and the position table's segment
+is looked for first where the loop's last step found it (``segment_of``), which gives
+searchsorted's answer; so the results are bit for bit those of the NumPy engine
+(tests/test_kernel.py).
 
 Scalar settings travel in one float array indexed by the ``P_*`` constants (``plant_settings``).
 """
@@ -22,6 +23,7 @@ import math
 import numpy as np
 from numba import njit
 
+from hstrain_cli.numpy_loops import EXP, LOG, SIN, loop_one
 from hstrain_cli.plant.actuator import LAG_PHASES, ActuatorParams
 from hstrain_cli.plant.resistance import coupler_terms
 from hstrain_cli.plant.train import HALF_MS_S, MAX_STEP_MS, MIN_SWEPT_M, Plant
@@ -170,14 +172,15 @@ def np_sign(x):
 
 
 @njit(**BORROWING)
-def coupler_at(half_ms, coupler):
+def coupler_at(half_ms, coupler, loops):
     """Plant.coupler at t = half_ms * 0.5 ms (RK4 stages fall on half milliseconds), from the terms
-    (C, omega, phi) of ``resistance.coupler_terms``, summed in the same order (Eq. 3)."""
+    (C, omega, phi) of ``resistance.coupler_terms``, summed in the same order, with numpy's
+    ``sin`` (Eq. 3)."""
     c, omega, phase = coupler
     t = half_ms * HALF_MS_S
     total = 0.0
     for i in range(c.size):
-        total -= c[i] * math.sin(omega[i] * t + phase[i])
+        total -= c[i] * loop_one(loops, SIN, omega[i] * t + phase[i])
     return total
 
 
@@ -302,8 +305,9 @@ def actuate_batch(u, v, p):
 
 
 @njit(**BORROWING)
-def lag_piece_one(u, c, left, p):
-    """actuator.lag_piece for one loop: the new force and the time left (model.md §4)."""
+def lag_piece_one(u, c, left, p, loops):
+    """actuator.lag_piece for one loop: the new force and the time left (model.md §4); its
+    ``log`` and ``exp`` are numpy's (``numpy_loops.LOOPS``)."""
     rate = p[P_RATE_NKN_PER_S]
     tractive = (u > 0) or (u == 0 and c > 0)
     tau = p[P_TRACTION_LAG_S] if tractive else p[P_BRAKE_LAG_S]
@@ -313,11 +317,12 @@ def lag_piece_one(u, c, left, p):
     ramp = gap > rate * tau * (1.0 + 1e-12)
     zero_ramp = abs(u) / rate if crosses else math.inf
     ramp_end = np_minimum((gap - rate * tau) / rate, zero_ramp)
-    exp_end = tau * math.log((c - u) / (1.0 if c == 0 else c)) if crosses else math.inf
+    ratio = (c - u) / (1.0 if c == 0 else c)
+    exp_end = tau * loop_one(loops, LOG, ratio) if crosses else math.inf
     end = ramp_end if ramp else exp_end
     dt = np_minimum(left, end)
     reached = dt >= end
-    decayed = c + (u - c) * math.exp(-dt / tau) if tau > 0 else c
+    decayed = c + (u - c) * loop_one(loops, EXP, -dt / tau) if tau > 0 else c
     moved = u + step * rate * dt if ramp else decayed
     at_zero = reached and crosses and (zero_ramp <= ramp_end if ramp else True)
     if at_zero:
@@ -328,14 +333,14 @@ def lag_piece_one(u, c, left, p):
 
 
 @njit(**BORROWING)
-def deliver_one(u, c, dt, p):
+def deliver_one(u, c, dt, p, loops):
     """actuator.deliver for one loop: the force dt after it was u, under the lag input c
     (model.md §4)."""
     left = dt
     for _ in range(LAG_PHASES):
         if not (left > 0 and u != c):
             break
-        u, left = lag_piece_one(u, c, left, p)
+        u, left = lag_piece_one(u, c, left, p, loops)
     return u
 
 
@@ -343,14 +348,14 @@ def deliver_one(u, c, dt, p):
 
 
 @njit(**BORROWING)
-def integrate_span(state, t0_ms, t1_ms, coupler, p, table):
+def integrate_span(state, t0_ms, t1_ms, coupler, p, table, loops):
     """engine.integrate: every non-frozen loop from t0 to t1 in RK4 steps of at most 64 ms, in
     place; f_l at each stage time, the lag's force too (model.md §2, §4).
 
     ``state`` is (x, v, u_applied, u_delivered, u_engaged, frozen, segment), each (B,), where
     ``segment`` is each loop's position-table segment of the last step, the hint of the next
     (any integers will do: a wrong hint costs time, not bits); ``coupler`` is
-    ``coupler_arrays``, ``table`` is ``table_arrays``.
+    ``coupler_arrays``, ``table`` is ``table_arrays``, ``loops`` ``numpy_loops.LOOPS``.
     """
     x, v, u_app, u_del, u_eng, frozen, segment = state
     edges, F_edges, ends = table
@@ -360,17 +365,17 @@ def integrate_span(state, t0_ms, t1_ms, coupler, p, table):
     for n in range(steps):
         lo_ms = t0_ms + span * n / steps
         hi_ms = t0_ms + span * (n + 1) / steps
-        f0 = coupler_at(int(np.rint(2 * lo_ms)), coupler)
-        fm = coupler_at(int(np.rint(lo_ms + hi_ms)), coupler)
-        f1 = coupler_at(int(np.rint(2 * hi_ms)), coupler)
+        f0 = coupler_at(int(np.rint(2 * lo_ms)), coupler, loops)
+        fm = coupler_at(int(np.rint(lo_ms + hi_ms)), coupler, loops)
+        f1 = coupler_at(int(np.rint(2 * hi_ms)), coupler, loops)
         h_s = (hi_ms - lo_ms) / 1000.0
         for b in range(x.size):
             if frozen[b]:
                 continue
             if dynamic:
                 u = u_del[b]
-                um = deliver_one(u, u_eng[b], 0.5 * h_s, p)
-                u1 = deliver_one(u, u_eng[b], 1.0 * h_s, p)
+                um = deliver_one(u, u_eng[b], 0.5 * h_s, p, loops)
+                u1 = deliver_one(u, u_eng[b], 1.0 * h_s, p, loops)
                 x[b], v[b], segment[b] = rk4_one(
                     x[b], v[b], segment[b], u, um, u1, f0, fm, f1, h_s, p, edges, F_edges, ends
                 )
