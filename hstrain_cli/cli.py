@@ -386,13 +386,14 @@ def tune(
         ),
     ] = None,
     workers: Annotated[
-        int,
+        int | None,
         typer.Option(
             "--workers",
             min=1,
-            help="Processes running each batch: its seeds, or parts of a batch (1: inline).",
+            help="Processes running each batch: its seeds, or parts of a large batch "
+            "(default: cores, when a batch can use them; 1: inline).",
         ),
-    ] = 1,
+    ] = None,
     seed: SeedOpt = None,
     duration: Annotated[
         float | None,

@@ -19,7 +19,7 @@ from hstrain_cli.cli import app
 from hstrain_cli.control.registry import TUNABLE, get_method
 from hstrain_cli.control.space import Dimension, SearchSpace
 from hstrain_cli.errors import ScenarioError
-from hstrain_cli.experiment.executor import InlineExecutor
+from hstrain_cli.experiment.executor import InlineExecutor, PoolExecutor
 from hstrain_cli.experiment.tuning import batch_parts, tuning_problem
 from hstrain_cli.scenario import load_scenario
 
@@ -118,6 +118,19 @@ def test_a_batch_is_split_over_idle_slots_without_changing_a_number(slots, seeds
     assert split.per_seed(X).tobytes() == whole.per_seed(X).tobytes()
     assert executor.sizes == sizes
     assert batch_parts(48, seeds, slots) == len(sizes) // seeds
+
+
+@pytest.mark.parametrize(
+    ("swarm", "seeds", "workers", "pool"),
+    [(80, 1, 2, True), (80, 1, 1, False), (20, 1, 2, False), (20, 2, 2, True), (80, 1, 3, True)],
+)
+def test_a_tune_starts_a_pool_only_when_its_batches_can_use_it(swarm, seeds, workers, pool):
+    # one seed and a swarm too small to cut (< 2 x MIN_PART): a pool would run one item at a time
+    settings = tune_run.TuneSettings(CRH3, None, "impso", swarm, 1, 42, seeds=seeds)
+    executor = tune_run.tune_executor(settings, settings.scenario(), workers)
+    assert isinstance(executor, PoolExecutor) == pool
+    assert executor.slots == (workers if pool else 1)
+    executor.close()
 
 
 def test_scenario_bounds_override_one_method_and_the_flat_form_is_an_error():

@@ -39,7 +39,6 @@ from hstrain_cli.control.registry import METHODS, proposed_method
 from hstrain_cli.experiment.metrics import TABLE4_ROWS
 from hstrain_cli.experiment.runs import NO_COMPENSATION, compare, simulate
 from hstrain_cli.experiment.stats import paired_difference
-from hstrain_cli.experiment.tuning import batch_parts
 from hstrain_cli.output.report import write_report
 from hstrain_cli.output.run_dir import staged_run
 from hstrain_cli.output.tables import atomic_write, write_run
@@ -143,14 +142,13 @@ def tune_step(out: Path, optimizer: str, plan: Plan) -> Path:
         )
         print(f"tune ({optimizer}, {plan.swarm} x {plan.iterations}) -> {directory}", flush=True)
         resume = (directory / "checkpoint.npz").exists()
-        split = batch_parts(plan.swarm, 1, plan.workers) > 1  # else a pool would idle
         run_tune(
             settings,
             directory,
             resume=resume,
             force=not resume,
             argv=["reproduce"],
-            workers=plan.workers if split else 1,
+            workers=plan.workers,
         )
     return directory / "tuned.toml"
 

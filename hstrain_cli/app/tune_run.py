@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import os
 import subprocess
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -32,6 +33,7 @@ from hstrain_cli.experiment.executor import Executor, InlineExecutor, make_execu
 from hstrain_cli.experiment.stats import describe
 from hstrain_cli.experiment.tuning import (
     TuningProblem,
+    batch_parts,
     tuning_problem,
     validate,
     validation_seeds,
@@ -372,31 +374,41 @@ def run_tune(
 ) -> dict[str, Path]:
     """Tune into ``out`` (locked while it runs); Ctrl-C leaves the best-so-far ``tuned.toml``
     and re-raises; a failed write marks the tune failed and is one line. ``workers`` processes
-    run the seeds of each batch (1: inline, None: one per core); ``warn`` receives warnings
-    (coordinates at a bound, validation markedly worse than training)."""
-    with (
-        claimed(out, "tune", force=force, resume=resume) as target,
-        InlineExecutor() if workers == 1 else make_executor(workers) as executor,
-    ):
+    run each batch, its seeds or parts of it (1: inline, None: one per core; ``tune_executor``);
+    ``warn`` receives warnings (coordinates at a bound, validation markedly worse than
+    training)."""
+    with claimed(out, "tune", force=force, resume=resume) as target:
         scenario = settings.scenario()
-        problem = tuning_problem(
-            scenario,
-            settings.seed,
-            settings.swarm,
-            method=settings.method_name,
-            seeds=settings.n_seeds(scenario),
-            executor=executor,
-        )
-        if resume:
-            check_resumable(target, settings, scenario)
-        else:
-            remove_own_files(target, "tune")
-        solver = solver_for(settings, problem, target, resume)
-        job = TuneJob(settings, scenario, problem, target, argv or [], executor, warn)
-        try:
-            return job.run(solver, resume, on_iteration)
-        except OSError as exc:
-            raise write_error(out, exc, job.mark_failed(exc)) from None
+        with tune_executor(settings, scenario, workers) as executor:
+            problem = tuning_problem(
+                scenario,
+                settings.seed,
+                settings.swarm,
+                method=settings.method_name,
+                seeds=settings.n_seeds(scenario),
+                executor=executor,
+            )
+            if resume:
+                check_resumable(target, settings, scenario)
+            else:
+                remove_own_files(target, "tune")
+            solver = solver_for(settings, problem, target, resume)
+            job = TuneJob(settings, scenario, problem, target, argv or [], executor, warn)
+            try:
+                return job.run(solver, resume, on_iteration)
+            except OSError as exc:
+                raise write_error(out, exc, job.mark_failed(exc)) from None
+
+
+def tune_executor(settings: TuneSettings, scenario: Scenario, workers: int | None) -> Executor:
+    """A pool of ``workers`` processes (None: one per core) if a batch of the tune can keep more
+    than one busy (several seeds, or a swarm large enough to cut, ``batch_parts``), else inline:
+    a pool that would run one item at a time only costs its start."""
+    slots = workers or os.cpu_count() or 1
+    parts = batch_parts(settings.swarm or scenario.tune.swarm, 1, slots)
+    if slots == 1 or (settings.n_seeds(scenario) == 1 and parts == 1):
+        return InlineExecutor()
+    return make_executor(slots)
 
 
 @dataclass

@@ -49,11 +49,6 @@ class Experiment:
     """Tables computed from the fields above on first use and shared by every run of this
     experiment: the ATO's delay view per predictor (``engine.delay_books``)."""
 
-    def __getstate__(self) -> dict:
-        """Pickled without ``derived``: a worker process rebuilds the tables it uses, which
-        takes less time than pickling them."""
-        return {**self.__dict__, "derived": {}}
-
     @property
     def n_samples(self) -> int:
         """Control samples k = 0 .. N-1 at k T."""

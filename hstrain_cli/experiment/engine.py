@@ -34,7 +34,7 @@ from hstrain_cli.plant.kernel import coupler_arrays, plant_settings, table_array
 from hstrain_cli.plant.train import HALF_MS_S, MAX_STEP_MS, rk4_step
 from hstrain_cli.units import KMH_PER_MPS, G
 
-__all__ = ["DelayBook", "LoopGroup", "run_batch"]
+__all__ = ["DelayBook", "LoopGroup", "prepare", "run_batch"]
 
 PENDING_MAX = 6
 """Commands in flight the ATO keeps track of for compensation."""
@@ -223,7 +223,7 @@ class DelayBook:
         if reference is not None:
             ahead = reference.at(application_time(self.net.cmd_compute_ms / 1000.0, self.pred_s))
             self.reference_ahead = list(
-                zip(*(np.broadcast_to(a, self.pred_s.shape) for a in ahead))
+                zip(*(np.broadcast_to(a, self.pred_s.shape).tolist() for a in ahead))
             )
 
     def expected_apply_s(self, jj: np.ndarray) -> np.ndarray:
@@ -295,19 +295,30 @@ def in_flight_table(delays: DelayBook) -> InFlightTable:
 
 
 def delay_books(exp: Experiment, groups: Sequence[LoopGroup]) -> list[DelayBook]:
-    """Each group's DelayBook, having predicted every command; groups naming the same
-    predictor share one. The ATO's delay view depends on the network alone, so it is fixed
-    before the run starts, and kept with the experiment for its next runs (a tune runs
-    every batch on the same experiments)."""
+    """Each group's DelayBook (``delay_book``); groups naming the same predictor share one."""
     default = exp.network.params.predictor
-    names = [default if g.predictor is None else g.predictor for g in groups]
+    return [delay_book(exp, default if g.predictor is None else g.predictor) for g in groups]
+
+
+def delay_book(exp: Experiment, predictor: str) -> DelayBook:
+    """The DelayBook of ``predictor`` on ``exp``, having predicted every command. The ATO's
+    delay view depends on the network alone, so it is fixed before the run starts, and kept
+    with the experiment for its next runs (a tune runs every batch on the same experiments)."""
     books = exp.derived.setdefault("delay_books", {})
-    for name in names:
-        if name not in books:
-            book = DelayBook(exp.network, name)
-            book.predict_all(exp.reference)
-            books[name] = book
-    return [books[name] for name in names]
+    if predictor not in books:
+        book = DelayBook(exp.network, predictor)
+        book.predict_all(exp.reference)
+        books[predictor] = book
+    return books[predictor]
+
+
+def prepare(exp: Experiment) -> Experiment:
+    """``exp`` with the tables every run of the scenario's predictor uses already made (the
+    delay view, ``computation_table``), so that the worker processes it is sent to (pickled
+    with them, a few ms) do not each make them again (about 50 ms)."""
+    delay_book(exp, exp.network.params.predictor)
+    computation_table(exp)
+    return exp
 
 
 def build_groups(exp: Experiment, groups: Sequence[LoopGroup]):
@@ -526,7 +537,7 @@ def computation_table(exp: Experiment) -> list[tuple]:
         k = net.cmd_sample.astype(int)
         k_prev = np.concatenate([k[:1], k[:-1]])
         t_s = net.cmd_compute_ms / 1000.0
-        ref_now = zip(*(np.broadcast_to(a, t_s.shape) for a in exp.reference.at(t_s)))
+        ref_now = zip(*(np.broadcast_to(a, t_s.shape).tolist() for a in exp.reference.at(t_s)))
         exp.derived["computations"] = list(
             zip(
                 k.tolist(),

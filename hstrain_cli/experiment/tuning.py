@@ -19,7 +19,7 @@ from hstrain_cli.control.registry import get_method, proposed_method
 from hstrain_cli.control.space import SearchSpace
 from hstrain_cli.errors import HstrainError
 from hstrain_cli.experiment.build import Experiment, build_experiment
-from hstrain_cli.experiment.engine import LoopGroup, run_batch
+from hstrain_cli.experiment.engine import LoopGroup, prepare, run_batch
 from hstrain_cli.experiment.executor import Executor, InlineExecutor
 from hstrain_cli.experiment.metrics import fitness
 from hstrain_cli.params import RangeError
@@ -198,14 +198,17 @@ def tuning_scenario(scenario):
 
 def validate(problem: TuningProblem, scenario, x: np.ndarray, seeds) -> list[float]:
     """Eq. 35 of the particle ``x`` on each of ``seeds`` (held out from the tune), on the tuning
-    horizon, through the problem's executor."""
-    scenario = tuning_scenario(scenario)
-    single = problem.on_seed(0)
-    items = [
-        (dataclasses.replace(single, experiments=(build_experiment(scenario, s, 1),)), x[None])
-        for s in seeds
-    ]
-    return [float(v[0]) for v in problem.executor.map(single_seed_fitness, items)]
+    horizon, through the problem's executor (which also draws each seed's realisation)."""
+    bare = dataclasses.replace(problem, experiments=(), executor=InlineExecutor())
+    items = [(bare, tuning_scenario(scenario), s, x) for s in seeds]
+    return [float(v[0]) for v in problem.executor.map(held_out_fitness, items)]
+
+
+def held_out_fitness(item: tuple[TuningProblem, object, int, np.ndarray]) -> np.ndarray:
+    """Eq. 35 of one particle on the realisation of one seed, drawn here (``validate``)."""
+    problem, scenario, seed, x = item
+    experiment = build_experiment(scenario, seed, 1)
+    return single_seed_fitness((dataclasses.replace(problem, experiments=(experiment,)), x[None]))
 
 
 def tuning_problem(
@@ -230,7 +233,8 @@ def tuning_problem(
         space=search_space_for(scenario, method),
         base=get_method(method).params_to_flat(scenario.controller_params(method)),
         experiments=tuple(
-            build_experiment(scenario, s, batch) for s in tuning_seeds(first, seeds or tune.seeds)
+            prepare(build_experiment(scenario, s, batch))
+            for s in tuning_seeds(first, seeds or tune.seeds)
         ),
         compensation=scenario.compensation,
         executor=executor or InlineExecutor(),
