@@ -596,7 +596,7 @@ def reproduce(
     ] = False,
     tune: Annotated[
         bool,
-        typer.Option("--tune", help="Also run the IMPSO and PSO tunes (80 x 80, ~2 min each)."),
+        typer.Option("--tune", help="Also run the IMPSO and PSO tunes (80 x 80, ~1 min each)."),
     ] = False,
 ) -> None:
     """Run the paper's claims as sweeps over 30 seeds, the one-seed runs and the report."""

@@ -158,8 +158,9 @@ def loop_one(loops, which, x):
 
 @njit(cache=True, _nrt=False)
 def apply_loop(loops, which, x, out):
-    """out[i] = f(x[i]) for the (n,) or C-contiguous arrays x and out with numpy's loop of the
-    unary f = ``which`` of ``loops``."""
+    """out[i] = f(x[i]) with numpy's loop of the unary f = ``which`` of ``loops``, for 1-D
+    arrays (any stride) or C-contiguous ones of any shape; x must hold out.size values (not
+    checked: the callers pass arrays they have just made)."""
     x_step = x.strides[-1] if x.ndim == 1 else x.itemsize
     out_step = out.strides[-1] if out.ndim == 1 else out.itemsize
     pointers, steps = (x.ctypes.data, out.ctypes.data), (x_step, out_step)
@@ -168,7 +169,8 @@ def apply_loop(loops, which, x, out):
 
 @njit(cache=True, _nrt=False)
 def apply_loop2(loops, which, a, b, out):
-    """out[i] = f(a[i], b[i]) for (n,) arrays with numpy's loop of the binary f = ``which``."""
+    """out[i] = f(a[i], b[i]) with numpy's loop of the binary f = ``which``, for 1-D arrays of
+    out.size values (any stride; not checked)."""
     pointers = (a.ctypes.data, b.ctypes.data, out.ctypes.data)
     steps = (a.strides[0], b.strides[0], out.strides[0])
     call_loop(loops[which], loops[which + 1], out.size, pointers, steps)

@@ -1,9 +1,9 @@
 """The compiled control-room kernels against their NumPy references, bit for bit (model.md §5, §8).
 
-``compensation.predict_state`` and ``nftsm.nftsm_command`` run their arithmetic in
-``control.kernel`` unless ``compiled=False``; the kernels perform the reference's IEEE operations
-in the same order, so every result has the same bytes (signed zeros included; a NaN's sign bit
-is not fixed).
+``kernel.predict_states`` and ``kernel.nftsm_command`` (inside ``kernel.nftsm_step``) compute
+what ``compensation.predict_state`` and ``nftsm.nftsm_command`` compute with numpy; the kernels
+perform the reference's IEEE operations in the same order, so every result has the same bytes
+(signed zeros included; a NaN's sign bit is not fixed).
 """
 
 from __future__ import annotations
@@ -14,10 +14,12 @@ import numpy as np
 import pytest
 from closed_loop_helpers import scenario
 
+from hstrain_cli.control import kernel
 from hstrain_cli.control.base import ActuatorLimit, Observation
-from hstrain_cli.control.compensation import predict_state
+from hstrain_cli.control.compensation import NO_ACTUATOR, predict_state
 from hstrain_cli.control.nftsm import (
     IMPSO_TABLE2,
+    KERNEL_GAINS,
     NFTSM_REF29,
     NFTSM_SPACE,
     ImpsoNFTSMParams,
@@ -31,10 +33,34 @@ from hstrain_cli.control.smar import SMARController, SMARParams
 from hstrain_cli.estimation.rbfnn import RBFParams
 from hstrain_cli.experiment.build import build_experiment
 from hstrain_cli.experiment.engine import nominal_actuator
+from hstrain_cli.numpy_loops import LOOPS
 from hstrain_cli.plant.actuator import ActuatorParams
 from hstrain_cli.plant.kernel import plant_settings
 
 ETA = 0.0098
+
+
+def compiled_predict_state(obs: Observation, f_hat: np.ndarray):
+    """kernel.predict_states on an observation, as kernel.nftsm_step calls it."""
+    limit = obs.actuator_limit
+    return kernel.predict_states(
+        obs.x_m,
+        obs.v_mps,
+        obs.u_held_nkn,
+        f_hat,
+        obs.eta,
+        obs.tau_sc_s + obs.tau_ca_pred_s,
+        obs.pending_at_s,
+        obs.pending_u_nkn,
+        NO_ACTUATOR if limit is None else limit.settings,
+    )
+
+
+def compiled_nftsm_command(e_x, e_v, a_ref, f_hat, eta, g):
+    """kernel.nftsm_command with nftsm_command's arguments (a_ref may be a scalar)."""
+    gains = tuple(g[key] for key in KERNEL_GAINS)
+    a_ref = np.full(e_x.shape, a_ref, dtype=float)
+    return kernel.nftsm_command(e_x, e_v, a_ref, f_hat, eta, gains, LOOPS)
 
 
 def same_bytes(ours, theirs) -> None:
@@ -107,8 +133,8 @@ def test_predict_state_kernel_is_the_reference_bit_for_bit(limits, limit, m) -> 
     rng = np.random.default_rng(100 * m + len(limit))
     for _ in range(20):
         obs, f_hat = random_observation(rng, 40, m, limits[limit])
-        ours = predict_state(obs, f_hat)
-        theirs = predict_state(obs, f_hat, compiled=False)
+        ours = compiled_predict_state(obs, f_hat)
+        theirs = predict_state(obs, f_hat)
         for a, b in zip(ours, theirs):
             same_bytes(a, b)
 
@@ -125,10 +151,12 @@ def test_predict_state_kernel_edge_cases(limits) -> None:
     }
     for change in cases.values():
         case = dataclasses.replace(obs, **change)
-        for a, b in zip(predict_state(case, f_hat), predict_state(case, f_hat, compiled=False)):
+        for a, b in zip(compiled_predict_state(case, f_hat), predict_state(case, f_hat)):
             same_bytes(a, b)
     # braking to a stop inside the piece: the train stays at v = 0 (+0, not -0), ahead of x
-    x, v = predict_state(dataclasses.replace(obs, **cases["all beyond the horizon"]), f_hat)
+    x, v = compiled_predict_state(
+        dataclasses.replace(obs, **cases["all beyond the horizon"]), f_hat
+    )
     same_bytes(v[:4], np.zeros(4))
     assert np.all(x[2:4] > obs.x_m[2:4]) and np.all(x[:2] == obs.x_m[:2])
 
@@ -163,8 +191,8 @@ def test_nftsm_kernel_is_the_reference_bit_for_bit() -> None:
     for _ in range(10):
         e_x, e_v, a_ref, f_hat = nftsm_inputs(rng, B)
         g = stack_gains(random_gains(rng, B))
-        ours = nftsm_command(e_x, e_v, a_ref, f_hat, ETA, g)
-        theirs = nftsm_command(e_x, e_v, a_ref, f_hat, ETA, g, compiled=False)
+        ours = compiled_nftsm_command(e_x, e_v, a_ref, f_hat, ETA, g)
+        theirs = nftsm_command(e_x, e_v, a_ref, f_hat, ETA, g)
         for a, b in zip(ours, theirs):
             same_bytes(a, b)
 
@@ -177,8 +205,8 @@ def test_nftsm_kernel_with_one_gain_set_and_a_scalar_reference(a_ref, gains, lay
     rng = np.random.default_rng(5)
     e_x, e_v, _, f_hat = nftsm_inputs(rng, 60)
     g = stack_gains([dataclasses.replace(gains, boundary_layer_mps=layer)], 60)
-    ours = nftsm_command(e_x, e_v, a_ref, f_hat, ETA, g)
-    theirs = nftsm_command(e_x, e_v, a_ref, f_hat, ETA, g, compiled=False)
+    ours = compiled_nftsm_command(e_x, e_v, a_ref, f_hat, ETA, g)
+    theirs = nftsm_command(e_x, e_v, a_ref, f_hat, ETA, g)
     for a, b in zip(ours, theirs):
         same_bytes(a, b)
     # both sides of the saturation of theta_z and of the boundary layer are exercised

@@ -31,7 +31,8 @@ SENSORS = {"speed_noise_kmh": 0.2, "speed_resolution_kmh": 0.1, "position_noise_
 
 
 def both_engines(sc, methods=METHODS, seed: int = 3):
-    """The same batch run by the compiled engine and by the NumPy reference."""
+    """The same batch run by the compiled engine and by the NumPy references (plant side and
+    every controller)."""
     groups = [method_group(sc, m) for m in methods]
     groups += [method_group(sc, m, compensation=False) for m in methods if m == "impso-nftsm"]
     exp = build_experiment(sc, seed, sum(g.size for g in groups))
@@ -127,7 +128,7 @@ def test_the_kernel_lag_is_the_reference_lag_bit_for_bit(params) -> None:
 def test_the_in_flight_table_lists_what_commands_in_flight_lists(network) -> None:
     exp = build_experiment(scenario(30.0, network=network))
     table, step_by_step = DelayBook(exp.network), DelayBook(exp.network)
-    table.predict_all()
+    table.predict_all(exp.reference)
     for j, k in enumerate(exp.network.cmd_sample):
         step_by_step.predict_for(j)
         index, at_s = commands_in_flight(step_by_step, j, int(k))
@@ -145,3 +146,16 @@ def test_the_kernel_coupler_force_is_the_grid_of_the_numpy_engine_bit_for_bit() 
     got = np.array([coupler_at(m, terms, LOOPS) for m in range(grid.size)])
     assert got.tobytes() == grid.tobytes()
     assert np.ptp(grid) > 0.0
+
+
+@pytest.mark.parametrize("name", ["crh3", "crh3_sine", "crh3_realistic"])
+def test_the_tabulated_reference_ahead_is_the_reference_at_each_application_time(name) -> None:
+    # the engine hands compensating controllers reference.at(t_j + tau_hat_j), tabulated once
+    exp = build_experiment(load_scenario(name, overrides={"simulation": {"duration_s": 60.0}}))
+    book = DelayBook(exp.network)
+    book.predict_all(exp.reference)
+    t_s = exp.network.cmd_compute_ms / 1000.0
+    for j in range(0, t_s.size, 7):
+        one = exp.reference.at(t_s[j] + book.pred_s[j])
+        assert book.reference_ahead[j] == tuple(float(a) for a in one), j
+    assert not book.in_flight.index.flags.writeable and not book.pred_s.flags.writeable

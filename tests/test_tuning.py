@@ -20,7 +20,7 @@ from hstrain_cli.control.registry import TUNABLE, get_method
 from hstrain_cli.control.space import Dimension, SearchSpace
 from hstrain_cli.errors import ScenarioError
 from hstrain_cli.experiment.executor import InlineExecutor, PoolExecutor
-from hstrain_cli.experiment.tuning import batch_parts, tuning_problem
+from hstrain_cli.experiment.tuning import batch_parts, tuning_problem, validate
 from hstrain_cli.scenario import load_scenario
 
 runner = CliRunner()
@@ -104,7 +104,8 @@ class RecordingExecutor(InlineExecutor):
         (3, 1, [16, 16, 16]),
         (8, 1, [16, 16, 16]),
         (2, 2, [48, 48]),
-        (3, 2, [24, 24, 24, 24]),
+        (3, 2, [48, 48]),  # 4 parts on 3 slots would take two rounds
+        (4, 2, [24, 24, 24, 24]),
     ],
 )
 def test_a_batch_is_split_over_idle_slots_without_changing_a_number(slots, seeds, sizes):
@@ -118,6 +119,25 @@ def test_a_batch_is_split_over_idle_slots_without_changing_a_number(slots, seeds
     assert split.per_seed(X).tobytes() == whole.per_seed(X).tobytes()
     assert executor.sizes == sizes
     assert batch_parts(48, seeds, slots) == len(sizes) // seeds
+
+
+def test_an_uneven_batch_is_cut_into_nearly_equal_parts():
+    assert batch_parts(50, 1, 3) == 3 and batch_parts(15, 1, 8) == 1
+    executor = RecordingExecutor(3)
+    problem = tuning_problem(scenario(None, tune=SHORT), seed=5, swarm=50, executor=executor)
+    assert problem.per_seed(random_particles(problem, 50)).shape == (1, 50)
+    assert executor.sizes == [17, 17, 16]
+
+
+def test_validation_draws_each_held_out_seed_as_a_tune_seed_would_be_drawn():
+    # validate runs each seed in its own item (built where it runs): the same numbers as a
+    # one-seed problem on that seed
+    sc = scenario(None, tune=SHORT)
+    problem = tuning_problem(sc, seed=5, swarm=4, method="smar")
+    x = random_particles(problem, 1)[0]
+    held_out = validate(problem, sc, x, (8, 9))
+    alone = [tuning_problem(sc, seed=s, swarm=1, method="smar").fun(x[None])[0] for s in (8, 9)]
+    assert held_out == alone and held_out[0] != held_out[1]
 
 
 @pytest.mark.parametrize(
@@ -186,6 +206,7 @@ def test_tune_any_method_with_any_optimiser_writes_validation_and_bound_warnings
     args = ["tune", "-s", CRH3, "--duration", "4", "-q", "-o", out, "--method", "nftsm"]
     args += ["--optimizer", "de", "--option", "strategy=best1bin", "--seeds", "2"]
     args += ["--swarm", "6", "--iterations", "2", "--set", "tune.validation_seeds=3"]
+    args += ["--workers", "2"]  # two seeds: a pool of two runs them (and the validation)
     result = invoke(*args)
     assert result.exit_code == 0, result.output
     tuned = tomllib.loads((out / "tuned.toml").read_text())

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from hstrain_cli.control import kernel
 from hstrain_cli.control.base import Observation
 
 __all__ = ["application_time", "constant_accel", "predict_state", "reference_ahead"]
@@ -28,10 +27,11 @@ def reference_ahead(obs: Observation) -> tuple[float, float, float]:
     engine's tabulated ``obs.reference_ahead``, else evaluated on ``obs.reference``."""
     if obs.reference_ahead is not None:
         return obs.reference_ahead
-    return obs.reference.at(application_time(obs.t_s, obs.tau_ca_pred_s))
+    ahead = obs.reference.at(application_time(obs.t_s, obs.tau_ca_pred_s))
+    return tuple(float(a) for a in ahead)
 
 
-def predict_state(obs: Observation, f_hat: np.ndarray, compiled: bool = True):
+def predict_state(obs: Observation, f_hat: np.ndarray):
     """Predicted (x, v) at the command's application time (model.md §5), each of shape (B,).
 
     Over the horizon (a few hundred ms) the resistance estimate is held at its value at the
@@ -39,23 +39,10 @@ def predict_state(obs: Observation, f_hat: np.ndarray, compiled: bool = True):
     constant-acceleration motion, integrated exactly. A command in flight enters as the
     actuator will apply it at the predicted speed (``obs.actuator_limit``): a prediction that
     ignored the traction envelope would expect a saturated train to surge and brake it.
-    ``compiled`` runs ``kernel.predict_states`` in one call; False runs the NumPy reference
-    below (the same numbers, bit for bit).
+    ``kernel.predict_states`` computes the same numbers, bit for bit, inside the compiled
+    NFTSM step.
     """
     horizon = obs.tau_sc_s + obs.tau_ca_pred_s
-    if compiled:
-        limit = obs.actuator_limit
-        return kernel.predict_states(
-            obs.x_m,
-            obs.v_mps,
-            obs.u_held_nkn,
-            f_hat,
-            obs.eta,
-            horizon,
-            obs.pending_at_s,
-            obs.pending_u_nkn,
-            NO_ACTUATOR if limit is None else limit.settings,
-        )
     x, v, u = obs.x_m, obs.v_mps, obs.u_held_nkn
     t = 0.0
     for k, at in enumerate(obs.pending_at_s):

@@ -158,16 +158,18 @@ def nftsm_resistance(v, estimator):
 
 
 @njit(**KERNEL)
-def nftsm_learn(v, prev_v, u_held, eta, dt, estimator):
+def nftsm_learn(v, prev_v, u_held, eta, dt_s, estimator):
     """One online RBF update toward y = u_held - (v - v_prev) / (eta dt) at the mean speed
     (model.md §6), in place."""
     net, steps, rates, _, z_per_mps, width_floor, _, loops = estimator
-    target, middle = np.empty(v.size), np.empty(v.size)
+    target_nkn, v_mid_mps = np.empty(v.size), np.empty(v.size)
     for b in range(v.size):
-        target[b] = u_held[b] - (v[b] - prev_v[b]) / (eta * dt)
-        middle[b] = 0.5 * (v[b] + prev_v[b])
+        target_nkn[b] = u_held[b] - (v[b] - prev_v[b]) / (eta * dt_s)
+        v_mid_mps[b] = 0.5 * (v[b] + prev_v[b])
     rows = rbf_kernel.ALL_ROWS
-    rbf_kernel.update(middle, target, net, steps, rates, rows, True, z_per_mps, width_floor, loops)
+    rbf_kernel.update(
+        v_mid_mps, target_nkn, net, steps, rates, rows, True, z_per_mps, width_floor, loops
+    )
 
 
 @njit(**KERNEL)
@@ -183,15 +185,17 @@ def nftsm_step(measured, timing, ref_now, ref_ahead, pending, actuator, gains, e
     estimate at the sampled speed, then the law on the errors with f_hat at the state used.
     """
     x, v, prev_v, u_held = measured
-    eta, dt, horizon, learn, compensate = timing
+    eta, dt_s, horizon_s, learn, compensate = timing
     if learn:
-        nftsm_learn(v, prev_v, u_held, eta, dt, estimator)
+        nftsm_learn(v, prev_v, u_held, eta, dt_s, estimator)
     n = x.size
     e_x, e_v, a_ref = np.empty(n), np.empty(n), np.empty(n)
     if compensate:
         f_now = nftsm_resistance(v, estimator)
-        at, commands = pending
-        x_used, v_used = predict_states(x, v, u_held, f_now, eta, horizon, at, commands, actuator)
+        at_s, commands = pending
+        x_used, v_used = predict_states(
+            x, v, u_held, f_now, eta, horizon_s, at_s, commands, actuator
+        )
         for b in range(n):
             e_x[b] = ref_ahead[0] - x_used[b]
             e_v[b] = ref_ahead[1] - v_used[b]

@@ -172,18 +172,12 @@ KERNEL_GAINS = ("K1", "K2", "alpha1", "alpha2", "gamma1", "gamma2", "varpi", "bo
 """The gains in the order ``kernel.nftsm_law`` reads them."""
 
 
-def nftsm_command(
-    e_x, e_v, a_ref, f_hat, eta: float, g: dict[str, np.ndarray], compiled: bool = True
-):
+def nftsm_command(e_x, e_v, a_ref, f_hat, eta: float, g: dict[str, np.ndarray]):
     """u of Eq. 26 with the saturated singular term; returns (u, s).
 
-    ``compiled`` runs ``kernel.nftsm_command`` in one call; False is the NumPy reference (the
-    same numbers, bit for bit).
+    ``kernel.nftsm_command`` computes the same numbers, bit for bit, inside the compiled NFTSM
+    step.
     """
-    if compiled:
-        gains = tuple(g[key] for key in KERNEL_GAINS)
-        a_ref = np.full(e_x.shape, a_ref, dtype=float)
-        return kernel.nftsm_command(e_x, e_v, a_ref, f_hat, eta, gains, LOOPS)
     abs_ex = np.maximum(np.abs(e_x), EX_FLOOR_M)
     s = sliding_surface(e_x, e_v, g)
     theta_s = a_ref + g["alpha1"] * g["gamma1"] * abs_ex ** (g["gamma1"] - 1.0) * e_v
@@ -254,14 +248,14 @@ class NFTSMController:
         """The resistance the law compensates: RBF estimate or nominal Davis (N/kN)."""
         if self.rbf is None:
             return nominal_resistance(v_mps)
-        return self.rbf.predict(v_mps, compiled=self.compiled)
+        return self.rbf.predict(v_mps, compiled=False)
 
     def learn(self, obs: Observation) -> None:
         """One online RBF update toward y = u_a - dv / (eta dt) (model.md §6)."""
         if not self.learns(obs):
             return
         target = obs.u_held_nkn - (obs.v_mps - obs.prev_v_mps) / (obs.eta * obs.sample_dt_s)
-        self.rbf.update(0.5 * (obs.v_mps + obs.prev_v_mps), target, compiled=self.compiled)
+        self.rbf.update(0.5 * (obs.v_mps + obs.prev_v_mps), target, compiled=False)
 
     def learns(self, obs: Observation) -> bool:
         """Whether this step trains the RBF network: it has one, and a previous sample."""
@@ -309,15 +303,13 @@ class NFTSMController:
         self.learn(obs)
         self.started = True
         if self.compensation:
-            x, v = predict_state(obs, self.resistance(obs.v_mps), compiled=False)
+            x, v = predict_state(obs, self.resistance(obs.v_mps))
             x_ref, v_ref, a_ref = reference_ahead(obs)
         else:
             x, v = obs.x_m, obs.v_mps
             x_ref, v_ref, a_ref = obs.x_ref_m, obs.v_ref_mps, obs.a_ref_mps2
         self.f_hat = self.resistance(v)
-        u, self.s = nftsm_command(
-            x_ref - x, v_ref - v, a_ref, self.f_hat, obs.eta, self.g, compiled=False
-        )
+        u, self.s = nftsm_command(x_ref - x, v_ref - v, a_ref, self.f_hat, obs.eta, self.g)
         return u
 
     def resistance_estimate(self) -> np.ndarray:

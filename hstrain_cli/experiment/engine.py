@@ -6,10 +6,11 @@ the sensor sampling, and the ATO computing a command from its newest sample (mod
 Between events the plant is integrated with RK4 under the held command (or the lag's exact
 response to it), so integration splits exactly at the switching instants. Every array has the
 batch axis first. Everything between two ATO computations (the plant side) runs in one call of
-a numba kernel (``experiment.kernel``); ``run_batch(..., compiled=False)`` runs it with the
-NumPy reference instead (docs/performance.md). The only Python loops are over computations and
-over method groups (each group vectorised over its loops); the ATO's view of the delays depends
-on the network alone and is tabulated before the run (``DelayBook.predict_all``).
+a numba kernel (``experiment.kernel``); ``run_batch(..., compiled=False)`` runs it, and every
+controller with a ``compiled`` switch, with the NumPy references instead (docs/performance.md).
+The only Python loops are over computations and over method groups (each group vectorised over
+its loops); the ATO's view of the delays depends on the network alone and is tabulated once per
+experiment (``DelayBook.predict_all``, ``computation_table``, kept in ``Experiment.derived``).
 """
 
 from __future__ import annotations
@@ -213,18 +214,21 @@ class DelayBook:
         self.pred_s[j] = self.predictor.predict(j, net.cmd_ato_clock_ms[j] / 1000.0)
         return self.pred_s[j]
 
-    def predict_all(self, reference: ReferenceLike | None = None) -> None:
+    def predict_all(self, reference: ReferenceLike) -> None:
         """Predict every command in order, then tabulate what is in flight at each
-        computation (``in_flight``, an InFlightTable) and, given the reference, where it
-        stands at each command's predicted application time (``reference_ahead``)."""
+        computation (``in_flight``, an InFlightTable) and where the reference stands at each
+        command's predicted application time (``reference_ahead``). The tables are read-only:
+        every later run on the experiment shares them."""
         for j in range(self.pred_s.size):
             self.predict_for(j)
         self.in_flight = in_flight_table(self)
-        if reference is not None:
-            ahead = reference.at(application_time(self.net.cmd_compute_ms / 1000.0, self.pred_s))
-            self.reference_ahead = list(
-                zip(*(np.broadcast_to(a, self.pred_s.shape).tolist() for a in ahead))
-            )
+        ahead = reference.at(application_time(self.net.cmd_compute_ms / 1000.0, self.pred_s))
+        self.reference_ahead = list(
+            zip(*(np.broadcast_to(a, self.pred_s.shape).tolist() for a in ahead))
+        )
+        flight = self.in_flight
+        for table in (self.pred_s, self.known, flight.index, flight.at_s, flight.count):
+            table.flags.writeable = False
 
     def expected_apply_s(self, jj: np.ndarray) -> np.ndarray:
         """When the ATO expects commands jj to apply: measured delay if known, else predicted."""
@@ -321,11 +325,14 @@ def prepare(exp: Experiment) -> Experiment:
     return exp
 
 
-def build_groups(exp: Experiment, groups: Sequence[LoopGroup]):
-    """Controllers and their row slices in the batch."""
+def build_groups(exp: Experiment, groups: Sequence[LoopGroup], compiled: bool = True):
+    """Controllers and their row slices in the batch; ``compiled = False`` sets the
+    ``compiled`` switch of every controller that has one (its NumPy reference step)."""
     built, start = [], 0
     for g in groups:
         controller = get_method(g.method).make_controller(g.params, g.compensation)
+        if not compiled and hasattr(controller, "compiled"):
+            controller.compiled = False
         built.append((controller, slice(start, start + g.size)))
         start += g.size
     return built, start
@@ -344,7 +351,8 @@ def run_batch(
     ``simulation.divergence_speed_error_kmh`` is frozen and flagged; one that reaches the end
     of the line is frozen and noted; the run stops when every loop is frozen. Floating-point
     overflow in a diverging loop is expected and not warned about. ``compiled = False`` runs
-    the plant side with the NumPy reference instead of its numba kernel (docs/performance.md).
+    the NumPy references instead of the numba kernels: the plant side's and every controller's
+    that has a ``compiled`` switch (docs/performance.md).
     """
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         return run_events(exp, groups, progress, compiled)
@@ -453,7 +461,7 @@ def run_events(
     """The event loop of run_batch: the plant side up to each ATO computation, then the
     computation."""
     net, plant = exp.network, exp.plant
-    controllers, B = build_groups(exp, groups)
+    controllers, B = build_groups(exp, groups, compiled)
     N, J = exp.n_samples, net.cmd_compute_ms.size
     computations = computation_table(exp)
     rec = SimulationResult.empty(groups, exp, B, N)
@@ -575,23 +583,23 @@ def compute_command(
         tau_pred, pending_at, pending_u, ahead = views[id(book)]
         n = rows.stop - rows.start
         obs = Observation(
-            t_s,
-            rec.x_meas_m[rows, k],
-            rec.v_meas_mps[rows, k],
-            sample_dt_s,
-            rec.v_meas_mps[rows, k_prev],
-            rec.u_applied_nkn[rows, k],
-            tau_sc_s,
-            tau_pred,
-            pending_u[rows],
-            pending_at,
-            np.full(n, ref_now[0]),
-            np.full(n, ref_now[1]),
-            np.full(n, ref_now[2]),
-            exp.reference,
-            exp.train.eta,
-            actuator_limit,
-            ahead,
+            t_s=t_s,
+            x_m=rec.x_meas_m[rows, k],
+            v_mps=rec.v_meas_mps[rows, k],
+            sample_dt_s=sample_dt_s,
+            prev_v_mps=rec.v_meas_mps[rows, k_prev],
+            u_held_nkn=rec.u_applied_nkn[rows, k],
+            tau_sc_s=tau_sc_s,
+            tau_ca_pred_s=tau_pred,
+            pending_u_nkn=pending_u[rows],
+            pending_at_s=pending_at,
+            x_ref_m=np.full(n, ref_now[0]),
+            v_ref_mps=np.full(n, ref_now[1]),
+            a_ref_mps2=np.full(n, ref_now[2]),
+            reference=exp.reference,
+            eta=exp.train.eta,
+            actuator_limit=actuator_limit,
+            reference_ahead=ahead,
         )
         u[rows] = controller.step(obs)
         rec.f_hat_nkn[rows, k] = controller.resistance_estimate()

@@ -143,10 +143,9 @@ whatever its size (docs/performance.md), so small parts waste the slots they tak
 
 
 def batch_parts(candidates: int, seeds: int, slots: int) -> int:
-    """Parts to cut each seed's batch into so that ``seeds`` x parts fill ``slots`` (at least
-    one, none smaller than MIN_PART candidates)."""
-    wanted = -(-slots // seeds)
-    return max(1, min(wanted, candidates // MIN_PART))
+    """Parts to cut each seed's batch into so that ``seeds`` x parts fit in ``slots`` (at least
+    one, none smaller than MIN_PART candidates): more items than slots would add a round."""
+    return max(1, min(slots // seeds, candidates // MIN_PART))
 
 
 def single_seed_fitness(item: tuple[TuningProblem, np.ndarray]) -> np.ndarray:

@@ -7,10 +7,9 @@ of a dozen numpy calls per RK4 step (docs/performance.md). The NumPy functions s
 reference: every operation here is the same IEEE operation in the same order, and the helpers
 below copy numpy's choices where two answers are possible (which operand ``maximum`` returns
 on a tie, NaN propagation), the lag's ``exp`` and ``log`` and the coupler's ``sin`` are numpy's
-own loops
-(``numpy_loops``: the C library's can differ in the last bit), and the position table's segment
-is looked for first where the loop's last step found it (``segment_of``), which gives
-searchsorted's answer; so the results are bit for bit those of the NumPy engine
+own loops (``numpy_loops``: the C library's can differ in the last bit), and the position
+table's segment is looked for first where the loop's last step found it (``segment_of``),
+which gives searchsorted's answer; so the results are bit for bit those of the NumPy engine
 (tests/test_kernel.py).
 
 Scalar settings travel in one float array indexed by the ``P_*`` constants (``plant_settings``).
