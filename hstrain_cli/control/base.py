@@ -106,7 +106,11 @@ class Observation:
 
 
 class Controller(Protocol):
-    """One method for a group of B loops; state lives in arrays with the batch axis first."""
+    """One method for a group of B loops; state lives in arrays with the batch axis first.
+
+    A controller that compiles its step keeps its NumPy step as the reference behind a boolean
+    attribute ``compiled``, which ``run_batch(..., compiled=False)`` sets to False.
+    """
 
     name: str
 

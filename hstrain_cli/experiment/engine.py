@@ -378,8 +378,8 @@ class PlantSide:
         self.exp, self.rec, self.U = exp, rec, U
         self.state = st = LoopState.initial(exp, U.shape[1])
         self.events = event_order(exp)
-        self.t_samples = net.sample_ms / 1000.0
-        self.x_ref, self.v_ref, _ = exp.reference.at(self.t_samples)
+        self.t_samples_s = net.sample_ms / 1000.0
+        self.x_ref_m, self.v_ref_mps, _ = exp.reference.at(self.t_samples_s)
         self.bound_mps = divergence_bounds_mps(exp, groups)
         self.t_cur_ms, self.last_k, self.stopped_at = 0, -1, None
         if compiled:
@@ -389,7 +389,12 @@ class PlantSide:
                 (st.x, st.v, st.u_applied, st.u_delivered, st.u_engaged, st.frozen, st.segment),
                 U,
                 st.awaiting,
-                (self.t_samples, self.v_ref, self.bound_mps, float(exp.scenario.line.length_m)),
+                (
+                    self.t_samples_s,
+                    self.v_ref_mps,
+                    self.bound_mps,
+                    float(exp.scenario.line.length_m),
+                ),
                 (rec.x_m, rec.v_mps, rec.u_applied_nkn, rec.u_delivered_nkn),
                 (rec.diverged, rec.diverged_at_s, rec.end_of_line, rec.end_of_line_at_s),
                 (
@@ -443,8 +448,8 @@ class PlantSide:
                     self.rec,
                     state,
                     i,
-                    self.t_samples[i],
-                    self.v_ref[i],
+                    self.t_samples_s[i],
+                    self.v_ref_mps[i],
                     self.bound_mps,
                     exp.scenario.line.length_m,
                 )
@@ -477,14 +482,14 @@ def run_events(
         U[i] = compute_command(exp, controllers, books, rec, U, i, computations[i], limit)
         bad = ~np.isfinite(U[i])
         if bad.any():
-            rec.mark_diverged(bad & ~side.state.frozen, side.t_samples[net.cmd_sample[i]])
+            rec.mark_diverged(bad & ~side.state.frozen, side.t_samples_s[net.cmd_sample[i]])
             side.state.freeze(bad)
             U[i] = np.where(bad, 0.0, U[i])
         if progress is not None and e >= next_report:
             progress(e / n_events)
             next_report = e + report_every
         e = side.advance(e + 1)
-    rec.x_ref_m[:], rec.v_ref_mps[:] = side.x_ref, side.v_ref
+    rec.x_ref_m[:], rec.v_ref_mps[:] = side.x_ref_m, side.v_ref_mps
     f_l = plant.coupler(2 * net.sample_ms * HALF_MS_S)  # the instants as RK4 read them
     rec.f_true_nkn[:] = plant.total_resistance(rec.x_m, rec.v_mps, f_l)
     return rec.finish(side.last_k + 1, side.stopped_at)

@@ -70,7 +70,7 @@ def advance(e, t_cur_ms, events, plant_state, U, awaiting, samples, record, flag
     """
     times, kinds, index = events
     x, v, u_app, u_del, u_eng, frozen, _ = plant_state
-    t_samples, v_ref_mps, bound_mps, line_end_m = samples
+    t_samples_s, v_ref_mps, bound_mps, line_end_m = samples
     coupler, p, table, loops = plant
     last_k = -1
     while e < times.size:
@@ -87,7 +87,7 @@ def advance(e, t_cur_ms, events, plant_state, U, awaiting, samples, record, flag
         else:
             take_sample(
                 i,
-                t_samples[i],
+                t_samples_s[i],
                 v_ref_mps[i],
                 bound_mps,
                 line_end_m,
