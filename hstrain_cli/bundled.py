@@ -41,7 +41,7 @@ class Bundled:
     kind: str
     """``scenario`` (a whole scenario: it has a top-level ``name``) or ``parameter``."""
     description: str
-    """The file's first comment line."""
+    """The file's first comment sentence."""
 
 
 @dataclass(frozen=True)
@@ -49,13 +49,22 @@ class FileOrigin:
     """Where a scenario or parameter file came from, for manifests: a bundled name or a path."""
 
     path: str
+    """The file's absolute path."""
     bundled: str | None
     sha256: str
+    given: str = ""
+    """The path as given (a bundled file's: the path it was found at)."""
 
     @property
     def label(self) -> str:
-        """The bundled name, or the path."""
+        """The bundled name, or the absolute path."""
         return self.bundled or self.path
+
+    @property
+    def name(self) -> str:
+        """The bundled name, or the path as given: what records and messages show (never the
+        installed package's path)."""
+        return self.bundled or self.given or self.path
 
     def record(self) -> dict[str, str]:
         """``{"bundled": name, "sha256": ...}`` or ``{"path": path, "sha256": ...}``."""
@@ -68,11 +77,17 @@ def bundled_root() -> Path:
 
 
 def first_comment(text: str) -> str:
-    """The text of the first ``#`` line, or ``""``."""
+    """The file's first comment sentence: from the first ``#`` line to the first that ends
+    with a full stop (or the end of the comment), joined into one line."""
+    lines: list[str] = []
     for line in text.splitlines():
         if line.startswith("#"):
-            return line.lstrip("#").strip()
-    return ""
+            lines.append(line.lstrip("#").strip())
+            if lines[-1].endswith("."):
+                break
+        elif lines:
+            break
+    return " ".join(lines)
 
 
 def bundled_files() -> tuple[Bundled, ...]:
@@ -113,6 +128,13 @@ def resolve_file(path: str | Path, what: str = "scenario") -> Path:
         return given
     found = lookup(str(path))
     if found is None:
+        near = lookup(given.name) if given.suffix == ".toml" and ".." not in given.parts else None
+        if near is not None:  # e.g. scenarios/crh3_sine.toml, the repository's path of it
+            name = near.relative_to(bundled_root()).as_posix()
+            raise ScenarioError(
+                f"{path}: {what} file not found; the bundled {name} has its name: give it "
+                f"by name, e.g. {name.removesuffix('.toml')}"
+            )
         raise ScenarioError(
             f"{path}: {what} file not found, and no bundled {what} file has that name; "
             f"bundled: {names_of(what)}"
@@ -134,4 +156,4 @@ def file_origin(path: Path) -> FileOrigin:
     root = bundled_root().resolve()
     bundled = resolved.relative_to(root).as_posix() if resolved.is_relative_to(root) else None
     digest = hashlib.sha256(resolved.read_bytes()).hexdigest()
-    return FileOrigin(str(resolved), bundled, digest)
+    return FileOrigin(str(resolved), bundled, digest, str(path))

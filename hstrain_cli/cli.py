@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import os
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -24,7 +25,24 @@ except ImportError:  # older Typer runs on the click package
 
 class OneLineErrors(typer.core.TyperGroup):
     """Usage errors (a bad ``--seed``, an unknown option) as one line and exit code 2, like
-    every other input error, instead of Click's box."""
+    every other input error, instead of Click's box; Ctrl-C that no command reported on as one
+    line and exit code 130."""
+
+    def invoke(self, ctx):
+        from hstrain_cli.interrupts import is_interrupt
+        from hstrain_cli.output.console import interrupted
+
+        try:
+            return super().invoke(ctx)
+        except typer.Exit:
+            raise
+        except Exception as exc:  # KeyboardInterrupt is not one: see below
+            if not is_interrupt(exc):
+                raise
+        except KeyboardInterrupt:
+            pass
+        interrupted("stopped; nothing more was written")
+        raise typer.Exit(code=130)
 
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
         try:
@@ -60,6 +78,7 @@ ScenarioOpt = Annotated[
     typer.Option(
         "--scenario",
         "-s",
+        metavar="FILE",
         help="Scenario TOML file, or the name of a bundled one (hstrain scenarios lists them).",
         show_default="crh3.toml, bundled",
     ),
@@ -68,19 +87,26 @@ ParamsOpt = Annotated[
     list[Path] | None,
     typer.Option(
         "--params",
+        metavar="FILE",
         help="TOML fragment merged over the scenario: a file or a bundled name (repeatable: "
         "merged in order).",
     ),
 ]
 SeedOpt = Annotated[
     int | None,
-    typer.Option("--seed", min=0, help="Seed of train and network draws; default: the scenario's."),
+    typer.Option(
+        "--seed",
+        min=0,
+        metavar="N",
+        help="Seed of train and network draws; default: the scenario's.",
+    ),
 ]
 OutOpt = Annotated[
     Path | None,
     typer.Option(
         "--out",
         "-o",
+        metavar="DIR",
         help="Run directory to write (a new or an hstrain one).",
         show_default="a new runs/COMMAND-SCENARIO-UTCTIME",
     ),
@@ -99,14 +125,19 @@ JsonOpt = Annotated[
 ]
 DurationOpt = Annotated[
     float | None,
-    typer.Option("--duration", help="Run horizon in s (simulation.duration_s); default: scenario."),
+    typer.Option(
+        "--duration",
+        metavar="S",
+        help="Run horizon in s (simulation.duration_s); default: scenario.",
+    ),
 ]
 SetOpt = Annotated[
     list[str] | None,
     typer.Option(
         "--set",
         metavar="KEY=VALUE",
-        help="KEY.PATH=VALUE (TOML value) over the scenario, e.g. network.jitter_ms=4; repeatable.",
+        help="KEY.PATH=VALUE over the scenario, e.g. network.jitter_ms=4 (a TOML value or a "
+        "bare word; docs/scenarios.md); repeatable.",
     ),
 ]
 
@@ -128,21 +159,20 @@ def main_callback(
     ] = False,
 ) -> None:
     """hstrain: reproduce, tune and stress Kong & Zhang (Symmetry 2020, 12, 205)."""
-
-
-def fail(message: str) -> typer.Exit:
-    """Print one line for people and give exit code 2."""
-    typer.echo(f"hstrain: error: {message}", err=True)
-    return typer.Exit(code=2)
+    # The Rerun writer logs a failed write (a full disk) in three lines of its own; hstrain
+    # reports the write in one (set RUST_LOG to see them)
+    os.environ.setdefault("RUST_LOG", "warn,re_log_encoding=off,re_sdk::recording_stream=off")
 
 
 @contextlib.contextmanager
 def user_errors() -> Iterator[None]:
-    """Turn HstrainError into one line on stderr and exit code 2."""
+    """Turn HstrainError into one line on stderr and its exit code (2; 1 for a run that
+    started and failed)."""
     try:
         yield
     except HstrainError as exc:
-        raise fail(str(exc)) from None
+        typer.echo(f"hstrain: error: {exc}", err=True)
+        raise typer.Exit(code=exc.exit_code) from None
 
 
 def assignments(duration: float | None, sets: list[str] | None, key: str) -> list[str]:
@@ -216,9 +246,13 @@ def run_and_write(command: str, out: Path, scenario, job, opts: dict) -> None:
 
     quiet = opts["quiet"] or opts["json"]
     try:
-        with staged_run(out, command, force=opts["force"]) as tmp:
-            with progress_bar(quiet, command, 1.0, after_s=1.0, transient=True) as progress:
-                result = job(progress)
+        with (
+            staged_run(out, command, force=opts["force"]) as tmp,
+            progress_bar(quiet, command, 1.0, after_s=1.0, transient=True) as progress,
+        ):
+            result = job(progress)
+            if progress is not None:
+                progress(1.0, description=f"{command}: writing the run files")
             files = write_run(tmp, result, scenario, command, sys.argv)
     except KeyboardInterrupt:
         interrupted(f"nothing was written to {out}")
@@ -226,12 +260,15 @@ def run_and_write(command: str, out: Path, scenario, job, opts: dict) -> None:
     echo_run(out, files, result, jsonable(summary(result, scenario)), opts["json"])
 
 
-@app.command()
+@app.command(short_help="One closed loop: manifest, time series, Table 4 and a recording.")
 def simulate(
     scenario: ScenarioOpt = None,
     out: OutOpt = None,
     method: Annotated[
-        str, typer.Option("--method", "-m", help="impso-nftsm, nftsm, rbfnn, smar or coast.")
+        str,
+        typer.Option(
+            "--method", "-m", metavar="NAME", help="impso-nftsm, nftsm, rbfnn, smar or coast."
+        ),
     ] = "impso-nftsm",
     params: ParamsOpt = None,
     seed: SeedOpt = None,
@@ -259,6 +296,7 @@ def simulate(
         sc = load_scenario(scenario_file(scenario), params, overrides(duration, sets), "--set")
         method_group(sc, method)
         check_compensation_flag(method, no_compensation)
+        warn_unused_params(sc, [method])
         compensation = False if no_compensation else None
         run_and_write(
             "simulate",
@@ -267,6 +305,15 @@ def simulate(
             lambda p: run_simulate(sc, method, seed=seed, compensation=compensation, progress=p),
             {"force": force, "json": as_json, "quiet": quiet},
         )
+
+
+def warn_unused_params(sc, methods) -> None:
+    """A parameter file that sets nothing for the methods run is a warning."""
+    from hstrain_cli.output.console import warn
+    from hstrain_cli.scenario import unused_params
+
+    for line in unused_params(sc, methods):
+        warn(line)
 
 
 def check_compensation_flag(method: str, no_compensation: bool) -> None:
@@ -279,13 +326,17 @@ def check_compensation_flag(method: str, no_compensation: bool) -> None:
         )
 
 
-@app.command()
+@app.command(short_help="Several methods on one realisation: Table 4 for all of them.")
 def compare(
     scenario: ScenarioOpt = None,
     out: OutOpt = None,
     methods: Annotated[
         str,
-        typer.Option("--methods", help="Comma-separated methods; 'all' (Table 4's) combines."),
+        typer.Option(
+            "--methods",
+            metavar="LIST",
+            help="Comma-separated methods; 'all' (Table 4's) combines.",
+        ),
     ] = "all",
     params: ParamsOpt = None,
     seed: SeedOpt = None,
@@ -309,6 +360,7 @@ def compare(
     with user_errors():
         sc = load_scenario(scenario_file(scenario), params, overrides(duration, sets), "--set")
         names = parse_methods(methods)
+        warn_unused_params(sc, names)
         run_and_write(
             "compare",
             out_or_default(out, "compare", sc.name),
@@ -318,40 +370,60 @@ def compare(
         )
 
 
-@app.command()
+@app.command(short_help="Tune a method's parameters (paper's fitness); writes tuned.toml.")
 def tune(
     out: OutOpt = None,
     scenario: ScenarioOpt = None,
     params: ParamsOpt = None,
     iterations: Annotated[
         int | None,
-        typer.Option("--iterations", min=1, help="Iterations; default: scenario's [tune] (80)."),
+        typer.Option(
+            "--iterations",
+            min=1,
+            metavar="N",
+            help="Iterations; default: scenario's [tune] (80).",
+        ),
     ] = None,
     swarm: Annotated[
         int | None,
-        typer.Option("--swarm", min=4, help="Particles; default: the scenario's [tune] (80)."),
+        typer.Option(
+            "--swarm",
+            min=4,
+            metavar="N",
+            help="Particles; default: the scenario's [tune] (80).",
+        ),
     ] = None,
     optimizer: Annotated[
         str | None,
         typer.Option(
             "--optimizer",
+            metavar="NAME",
             help="impso, pso, de or cmaes; default: the scenario's [tune] (impso).",
         ),
     ] = None,
     method: Annotated[
         str | None,
         typer.Option(
-            "--method", help="impso-nftsm, nftsm, rbfnn or smar; default: the proposed method."
+            "--method",
+            metavar="NAME",
+            help="impso-nftsm, nftsm, rbfnn or smar; default: the proposed method.",
         ),
     ] = None,
     options: Annotated[
         list[str] | None,
-        typer.Option("--option", help="Optimiser option key=value (repeatable; docs/impso.md)."),
+        typer.Option(
+            "--option",
+            metavar="KEY=VALUE",
+            help="Optimiser option (repeatable; docs/impso.md), read as --set reads its values.",
+        ),
     ] = None,
     seeds: Annotated[
         int | None,
         typer.Option(
-            "--seeds", min=1, help="Seed realisations per candidate (mean); [tune] seeds (1)."
+            "--seeds",
+            min=1,
+            metavar="K",
+            help="Seed realisations per candidate (mean); [tune] seeds (1).",
         ),
     ] = None,
     workers: Annotated[
@@ -359,6 +431,7 @@ def tune(
         typer.Option(
             "--workers",
             min=1,
+            metavar="N",
             help="Processes running each batch: its seeds, or parts of a large batch "
             "(default: cores, when a batch can use them; 1: inline).",
         ),
@@ -366,17 +439,26 @@ def tune(
     seed: SeedOpt = None,
     duration: Annotated[
         float | None,
-        typer.Option("--duration", help="Horizon of each candidate run in s (tune.duration_s)."),
+        typer.Option(
+            "--duration",
+            metavar="S",
+            help="Horizon of each candidate run in s (tune.duration_s).",
+        ),
     ] = None,
     sets: SetOpt = None,
     force: ForceOpt = False,
     resume: Annotated[
         Path | None,
-        typer.Option("--resume", help="Continue the interrupted tune in this directory."),
+        typer.Option(
+            "--resume", metavar="DIR", help="Continue the interrupted tune in this directory."
+        ),
     ] = None,
     quiet: QuietOpt = False,
 ) -> None:
-    """Tune a method's parameters (Eq. 35, mean over --seeds); writes tuned.toml.
+    """Tune a method's parameters on the paper's fitness (Eq. 35); writes tuned.toml.
+
+    The fitness is the mean over --seeds realisations; the best candidate is then checked on
+    held-out seeds ([tune] validation_seeds).
 
     Short form: hstrain tune --scenario crh3.toml
 
@@ -422,6 +504,7 @@ def tune(
                 seeds=seeds,
                 options=tuple(options or ()),
             )
+            warn_unused_params(settings.scenario(), [settings.method_name])
         with tune_progress(quiet, settings.iterations) as update:
             try:
                 files = run_tune(
@@ -431,17 +514,26 @@ def tune(
                     force=force,
                     argv=sys.argv,
                     on_iteration=None if update is None else iteration_shown(update),
+                    on_stage=None if update is None else stage_shown(update),
                     workers=workers,
                     warn=warn,
                 )
             except KeyboardInterrupt:
                 raise typer.Exit(code=interrupted_tune(out)) from None
     for name, path in files.items():
-        typer.echo(f"{name:>13}: {path}")
+        typer.echo(f"{name:>13}: {shown(path)}")
     typer.echo(
-        f"use the tuned gains with: hstrain compare --scenario {settings.scenario_file} "
-        f"--params {files['tuned.toml']}"
+        f"use the tuned gains with: hstrain compare --scenario {shown(settings.scenario_file)} "
+        f"--params {shown(files['tuned.toml'])}"
     )
+
+
+def shown(path: Path | str) -> str:
+    """A path as a user would type it: relative to the current directory when inside it."""
+    path = Path(path)
+    if path.is_absolute() and path.is_relative_to(Path.cwd()):
+        return str(path.relative_to(Path.cwd()))
+    return str(path)
 
 
 def check_resume_alone(resume: Path, given: dict) -> None:
@@ -454,6 +546,16 @@ def check_resume_alone(resume: Path, given: dict) -> None:
 def iteration_shown(update):
     """The tune's ``on_iteration(state, nit)`` moving its bar."""
     return lambda state, nit: update(nit, best=state.fun, mean=state.mean_fun)
+
+
+def steps_shown(update):
+    """reproduce's ``on_step(label, done, total)`` on its bar."""
+    return lambda label, done, total: update(done, total=total, description=label)
+
+
+def stage_shown(update):
+    """The tune's ``on_stage(name, done, total)`` (after the iterations) on its bar."""
+    return lambda name, done, total: update(done, total=total, description=f"tune: {name}")
 
 
 def interrupted_tune(out: Path) -> int:
@@ -486,9 +588,11 @@ def tune_progress(quiet: bool, iterations: int):
     )
 
 
-@app.command()
+@app.command(short_help="Write report.md and a self-contained report.html with figures.")
 def report(
-    directory: Annotated[Path, typer.Argument(help="A run directory, or a directory of runs.")],
+    directory: Annotated[
+        Path, typer.Argument(metavar="DIR", help="A run directory, or a directory of runs.")
+    ],
 ) -> None:
     """Write report.md and a self-contained report.html with figures."""
     from hstrain_cli.output.report import write_report
@@ -499,7 +603,7 @@ def report(
     typer.echo(f"      html: {html}")
 
 
-@app.command()
+@app.command(short_help="List the bundled scenarios and parameter files by name.")
 def scenarios() -> None:
     """List the bundled scenarios and parameter files: names for --scenario and --params."""
     from hstrain_cli.bundled import DEFAULT_SCENARIO, bundled_files
@@ -517,9 +621,11 @@ def scenarios() -> None:
                 typer.echo(f"  {f.name:<{width}}  {f.description}")
 
 
-@app.command()
+@app.command(short_help="Check a scenario and print it with every default filled in.")
 def validate(
-    file: Annotated[Path, typer.Argument(help="Scenario file, or the name of a bundled one.")],
+    file: Annotated[
+        Path, typer.Argument(metavar="FILE", help="Scenario file, or the name of a bundled one.")
+    ],
     params: ParamsOpt = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of TOML.")] = False,
 ) -> None:
@@ -540,13 +646,14 @@ def validate(
     typer.echo(f"# {sources}: valid (hstrain {__version__} validate)\n{tomli_w.dumps(document)}")
 
 
-@app.command()
+@app.command(short_help="The paper's claims over 30 seeds, the figures' runs and a report.")
 def reproduce(
-    out: Annotated[Path, typer.Argument(help="Directory of the experiment set.")] = Path(
-        "runs/reproduce"
-    ),
+    out: Annotated[
+        Path, typer.Argument(metavar="[DIR]", help="Directory of the experiment set.")
+    ] = Path("runs/reproduce"),
     tuned: Annotated[
-        Path | None, typer.Option("--tuned", help="Use these tuned parameters; skip the tunes.")
+        Path | None,
+        typer.Option("--tuned", metavar="FILE", help="Use these tuned parameters; skip the tunes."),
     ] = None,
     quick: Annotated[
         bool, typer.Option("--quick", help="The small version that make demo runs.")
@@ -555,16 +662,26 @@ def reproduce(
         bool,
         typer.Option("--tune", help="Also run the IMPSO and PSO tunes (80 x 80, ~1 min each)."),
     ] = False,
+    quiet: QuietOpt = False,
 ) -> None:
-    """Run the paper's claims as sweeps over 30 seeds, the one-seed runs and the report."""
+    """Run the paper's claims as sweeps over 30 seeds, the one-seed runs and the report.
+
+    A second run into the same directory keeps the finished steps (and continues a sweep).
+    """
     import dataclasses
 
     from hstrain_cli.app.reproduce import FULL, MAIN_RUN, QUICK, main_run_files
     from hstrain_cli.app.reproduce import reproduce as run_reproduce
+    from hstrain_cli.output.console import COUNT, interrupted, progress_bar
 
     plan = QUICK if quick else dataclasses.replace(FULL, tune=tune)
-    with user_errors():
-        md, html = run_reproduce(out, tuned, plan)
+    with user_errors(), progress_bar(quiet, "reproduce", 1, counts=COUNT) as update:
+        on_step = None if update is None else steps_shown(update)
+        try:
+            md, html = run_reproduce(out, tuned, plan, on_step)
+        except KeyboardInterrupt:
+            interrupted(f"the finished steps are kept in {out}; run the same command again")
+            raise typer.Exit(code=130) from None
     files = main_run_files(out)
     typer.echo(f"\nmain run (all methods, the default scenario): {out / MAIN_RUN}")
     for name, path in files.items():
@@ -573,47 +690,77 @@ def reproduce(
     typer.echo(f"open a recording: rerun {files['run.rrd']}   (no display: add --web-viewer)")
 
 
-@app.command()
+@app.command(short_help="Monte Carlo over seeds and a grid: Table 4 with 95 % intervals.")
 def sweep(
-    seeds: Annotated[str, typer.Option("--seeds", help="Seeds, e.g. 1-30 or 1,2,5-7.")],
+    seeds: Annotated[
+        str, typer.Option("--seeds", metavar="SEEDS", help="Seeds, e.g. 1-30 or 1,2,5-7.")
+    ],
     scenario: Annotated[
         list[Path] | None,
         typer.Option(
             "--scenario",
             "-s",
+            metavar="FILE",
             help="Scenario file or bundled name (repeatable).",
             show_default="crh3.toml, bundled",
         ),
     ] = None,
     out: OutOpt = None,
     methods: Annotated[
-        str, typer.Option("--methods", help="'all' or a comma-separated list.")
+        str, typer.Option("--methods", metavar="LIST", help="'all' or a comma-separated list.")
     ] = "all",
     params: Annotated[
         list[Path] | None,
         typer.Option(
             "--params",
+            metavar="FILE[,FILE]",
             help="TOML fragment over each scenario (repeatable: an axis); a.toml,b.toml: one "
             "parameter set of several files, merged in order.",
         ),
     ] = None,
     grid: Annotated[
         list[str] | None,
-        typer.Option("--grid", help="key.path=v1,v2,... in TOML syntax (repeatable: product)."),
+        typer.Option(
+            "--grid",
+            metavar="KEY=V1,V2",
+            help="KEY.PATH=V1,V2,... as --set reads values (repeatable: the product).",
+        ),
     ] = None,
+    duration: DurationOpt = None,
+    sets: SetOpt = None,
     workers: Annotated[
         int | None,
-        typer.Option("--workers", min=1, help="Local processes (default: cores; 1: inline)."),
+        typer.Option(
+            "--workers", min=1, metavar="N", help="Local processes (default: cores; 1: inline)."
+        ),
     ] = None,
     scheduler: Annotated[
-        str | None, typer.Option("--scheduler", help="Dask scheduler address, tcp://host:8786.")
+        str | None,
+        typer.Option(
+            "--scheduler", metavar="ADDRESS", help="Dask scheduler address, tcp://host:8786."
+        ),
     ] = None,
     timeseries: Annotated[
         bool, typer.Option("--timeseries", help="Keep each cell's timeseries.csv.")
     ] = False,
+    force: Annotated[
+        bool,
+        typer.Option(
+            "--force",
+            help="Replace the tables of another sweep in --out (its finished cells are reused).",
+        ),
+    ] = False,
     quiet: QuietOpt = False,
 ) -> None:
-    """Monte Carlo over seeds and a parameter grid; Table 4 per cell, summary and paired tests."""
+    """Monte Carlo over seeds and a parameter grid; Table 4 per cell, summary and paired tests.
+
+    Short form: hstrain sweep --seeds 1-30  (all four methods on the bundled crh3.toml)
+
+    Long form: hstrain sweep --scenario crh3_sine --params crh3.tuned --seeds 1-30
+    --grid network.packet_loss=0,0.1 --duration 300 --workers 2 --out runs/sw
+
+    The same command again resumes; one with more seeds or grid values extends the sweep.
+    """
     from hstrain_cli.app.sweep import sweep as run
     from hstrain_cli.output.console import interrupted
     from hstrain_cli.output.default_out import out_or_default
@@ -630,9 +777,11 @@ def sweep(
                 methods=methods,
                 seeds=seeds,
                 grid=grid or (),
+                sets=assignments(duration, sets, "simulation.duration_s"),
                 timeseries=timeseries,
                 workers=workers,
                 scheduler=scheduler,
+                force=force,
                 quiet=quiet,
                 argv=sys.argv,
             )
@@ -644,6 +793,8 @@ def sweep(
             )
             interrupted(f"{kept}; run the same command again to continue")
             raise typer.Exit(code=130) from None
+    if outcome.added:
+        typer.echo(f"note: extended the sweep in {out} by {outcome.added} cells")
     typer.echo(
         f"cells: {outcome.total} ({outcome.ran} run, {outcome.reused} reused, "
         f"{len(outcome.failed)} failed)"
@@ -657,7 +808,7 @@ def sweep(
     if outcome.failed:
         first, reason = next(iter(outcome.failed.items()))
         typer.echo(
-            f"hstrain: {len(outcome.failed)} of {outcome.total} cells failed "
+            f"hstrain: error: {len(outcome.failed)} of {outcome.total} cells failed "
             f"(first: {first}: {reason}); "
             "run the same command again to retry them",
             err=True,

@@ -7,21 +7,22 @@ import errno
 import functools
 import json
 import os
+import re
 import subprocess
 import sys
 import time
-import tomllib
 from pathlib import Path
 
 import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
+from hstrain_cli import atomic
 from hstrain_cli.app import tune_run
 from hstrain_cli.app.tune_run import TuneSettings, run_tune
 from hstrain_cli.cli import app
-from hstrain_cli.output import run_dir, tables
-from hstrain_cli.output.run_dir import claimed
+from hstrain_cli.output import tables
+from hstrain_cli.output.run_dir import claimed, locked
 
 runner = CliRunner()
 SHORT = ("--duration", "5")
@@ -127,26 +128,32 @@ def test_a_run_is_not_replaced_without_force_nor_the_users_files_with_it(old_run
     assert entries(old_run.parent) == {"run1"}  # no staging directory left
 
 
-def test_force_keeps_hstrain_report_files_own(old_run, crh3_path):
+def test_force_removes_hstrain_report_with_the_run(old_run, crh3_path):
     (old_run / "notes.txt").unlink()
-    (old_run / "figures").mkdir()
-    (old_run / "figures" / "figure4.png").write_bytes(b"png")
-    (old_run / "report.md").write_text("# report")
+    assert invoke("report", old_run).exit_code == 0
+    assert {"report.md", "report.html", "figures"} <= entries(old_run)
     assert simulate(crh3_path, old_run, "--force").exit_code == 0
     assert entries(old_run) == RUN_FILES  # the old report went with the old run
 
 
 def test_a_tune_killed_while_writing_resumes(finished_tune):
-    """SIGKILL mid-write leaves part files and a running manifest: still a tune, resumable."""
+    """SIGKILL mid-write leaves a marked staging directory (a half part file) and a running
+    manifest: still a tune, resumable; a file of the user's named like a part file is not
+    taken for one."""
     manifest = json.loads((finished_tune / "manifest.json").read_text())
     manifest["status"] = "running"
     (finished_tune / "manifest.json").write_text(json.dumps(manifest))
-    (finished_tune / "checkpoint.npz.part").write_bytes(b"half")
-    (finished_tune / ".history.csv.part").write_text("half")
+    for name in ("checkpoint.npz", "history.csv"):
+        staging = atomic.staging_dir(finished_tune, f".{name}.hstrain-")
+        (staging / name).write_bytes(b"half")
+    (finished_tune / ".history.csv.part").write_text("mine")
+    assert_one_line(invoke("tune", "--resume", finished_tune, "-q"), ".history.csv.part")
+    assert (finished_tune / ".history.csv.part").read_text() == "mine"
+    (finished_tune / ".history.csv.part").unlink()
     result = invoke("tune", "--resume", finished_tune, "-q")
     assert result.exit_code == 0, result.output
     assert json.loads((finished_tune / "manifest.json").read_text())["status"] == "complete"
-    assert not [p.name for p in finished_tune.iterdir() if p.name.endswith(".part")]
+    assert not [p.name for p in finished_tune.iterdir() if p.name.startswith(".")]
 
 
 def test_compare_will_not_replace_a_simulate_run(old_run, crh3_path):
@@ -196,11 +203,9 @@ def test_two_concurrent_compares_one_fails_at_once(crh3_path, tmp_path):
 
 
 def test_stale_staging_directories_are_removed_and_others_kept(crh3_path, tmp_path):
-    stale = tmp_path / ".run.hstrain-abc123"
-    stale.mkdir()
-    (stale / run_dir.STAGING_MARK).write_text("12345\n")
+    stale = atomic.staging_dir(tmp_path, ".run.hstrain-")  # what a killed run leaves
     (stale / "timeseries.csv").write_text("half")
-    foreign = tmp_path / ".run.hstrain-mine"
+    foreign = tmp_path / ".run.hstrain-mine"  # named alike, but not marked: not hstrain's
     foreign.mkdir()
     assert simulate(crh3_path, tmp_path / "run").exit_code == 0
     assert entries(tmp_path) == {"run", ".run.hstrain-mine"}
@@ -536,27 +541,579 @@ def test_a_tune_interrupted_before_its_first_iteration_says_so(
     assert invoke("tune", "-s", crh3_path, *TUNE, "--force", "-o", out).exit_code == 0
 
 
-def test_a_full_disk_marks_the_tune_failed_without_part_files(crh3_path, tmp_path, monkeypatch):
-    import numpy as np
+# --- issue 25: runs that fail safely -----------------------------------------------------------
+# The faults are real: a full tmpfs, SIGINT and SIGKILL to real processes, files cut short.
 
-    from hstrain_cli.optim import common
+PNG = b"\x89PNG\r\n\x1a\n" + b"\0" * 64
+"""A file a user could have put into figures/."""
 
-    calls = {"n": 0}
-    real = np.savez
 
-    def full_on_second(fh, **arrays):
-        calls["n"] += "checkpoint" in str(getattr(fh, "name", fh))  # not swarm.npz's writes
-        if calls["n"] == 2:
-            fh.write(b"half a checkpoint")
-            raise OSError(errno.ENOSPC, "No space left on device")
-        real(fh, **arrays)
+def hstrain(cwd: Path, *args, **popen) -> subprocess.Popen:
+    """``python -m hstrain_cli ARGS`` in its own process group (its pid is the group's id)."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "hstrain_cli", *map(str, args)],
+        cwd=cwd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        **popen,
+    )
 
-    monkeypatch.setattr(common.np, "savez", full_on_second)
-    out = tmp_path / "tune"
-    result = invoke("tune", "-s", crh3_path, *TUNE, "-o", out)
-    assert_one_line(result, "No space left on device", "marked failed", f"--resume {out}")
+
+def finished(process: subprocess.Popen) -> tuple[int, str, str]:
+    """Exit code, stdout and stderr of a process, once it ends."""
+    out, err = process.communicate(timeout=600)
+    return process.returncode, out, err
+
+
+def eventually(condition, limit_s: float = 120.0) -> bool:
+    """Wait (at most ``limit_s``) until ``condition()`` holds; whether it does."""
+    deadline = time.monotonic() + limit_s
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.05)
+    return True
+
+
+def processes() -> list[tuple[int, int, int]]:
+    """(pid, parent pid, process group) of every live process (zombies left out)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            state, ppid, pgrp = stat.read_text().rsplit(")", 1)[1].split()[:3]
+        except (OSError, ValueError):
+            continue
+        if state != "Z":
+            found.append((int(stat.parent.name), int(ppid), int(pgrp)))
+    return found
+
+
+def group(pgid: int) -> list[int]:
+    """Live processes of process group ``pgid``."""
+    return [pid for pid, _, pgrp in processes() if pgrp == pgid]
+
+
+def children(pid: int) -> list[int]:
+    """Live child processes of ``pid``."""
+    return [child for child, ppid, _ in processes() if ppid == pid]
+
+
+def one_stderr_line(err: str, start: str) -> None:
+    """Exactly one line on stderr, starting with ``start``, and no traceback."""
+    assert err.count("\n") == 1 and err.startswith(start), err
+    assert "Traceback" not in err
+
+
+@pytest.fixture
+def disk(tmp_path):
+    """``disk(size)``: a tmpfs of that size mounted for the test (root only)."""
+    mounts = []
+
+    def mount(size: str) -> Path:
+        point = tmp_path / f"disk{len(mounts)}"
+        point.mkdir()
+        done = subprocess.run(
+            ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(point)],
+            capture_output=True,
+        )
+        if done.returncode:
+            pytest.skip(f"cannot mount a tmpfs here ({done.stderr.decode().strip()})")
+        mounts.append(point)
+        return point
+
+    yield mount
+    for point in mounts:
+        subprocess.run(["umount", "-l", str(point)], check=False)
+
+
+def fill(disk: Path) -> Path:
+    """Fill ``disk`` up to its last byte; the filler file, to free the space again."""
+    filler = disk / "filler"
+    with filler.open("ab", buffering=0) as fh, pytest.raises(OSError) as full:
+        while True:
+            fh.write(b"\0" * 4096)
+    assert full.value.errno == errno.ENOSPC
+    return filler
+
+
+def reported_run(crh3_path, path: Path) -> Path:
+    """A short compare run with its hstrain report."""
+    assert invoke("compare", "-s", crh3_path, *SHORT, "-q", "-o", path).exit_code == 0
+    assert invoke("report", path).exit_code == 0
+    return path
+
+
+# --- data loss: figures/ -------------------------------------------------------------------------
+
+
+def test_force_refuses_a_users_file_in_figures(crh3_path, tmp_path):
+    run = reported_run(crh3_path, tmp_path / "run")
+    (run / "figures" / "mine.png").write_bytes(PNG)
+    again = invoke("compare", "-s", crh3_path, *SHORT, "-q", "--force", "-o", run)
+    assert_one_line(again, "figures/mine.png", "move them out")
+    assert (run / "figures" / "mine.png").read_bytes() == PNG
+    assert (run / "report.md").exists()
+
+
+@pytest.mark.parametrize("mine", ["a-new-figure", "a-changed-figure"])
+def test_a_second_report_keeps_a_users_figure(mine, crh3_path, tmp_path):
+    run = reported_run(crh3_path, tmp_path / "run")
+    figure = next((run / "figures").glob("*.png"))
+    target = run / "figures" / "mine.png" if mine == "a-new-figure" else figure
+    target.write_bytes(PNG)
+    before = (run / "report.md").read_text()
+    assert_one_line(invoke("report", run), f"{target}", "move it away")
+    assert target.read_bytes() == PNG and (run / "report.md").read_text() == before
+
+
+def test_a_report_refuses_a_figures_directory_it_never_wrote(crh3_path, tmp_path):
+    run = tmp_path / "run"
+    assert invoke("compare", "-s", crh3_path, *SHORT, "-q", "-o", run).exit_code == 0
+    (run / "figures").mkdir()
+    (run / "figures" / "plot.png").write_bytes(PNG)
+    assert_one_line(invoke("report", run), "figures/plot.png", "not written by hstrain report")
+    assert (run / "figures" / "plot.png").read_bytes() == PNG
+    assert not (run / "report.md").exists()
+
+
+def test_a_second_report_replaces_only_its_own_figures(crh3_path, tmp_path):
+    run = reported_run(crh3_path, tmp_path / "run")
+    record = json.loads((run / "figures" / ".hstrain-figures.json").read_text())
+    assert set(record["files"]) == {p.name for p in (run / "figures").glob("*.png")}
+    assert invoke("report", run).exit_code == 0
+    again = json.loads((run / "figures" / ".hstrain-figures.json").read_text())
+    assert again == record  # the same figures, byte for byte
+
+
+def test_a_second_reproduce_keeps_the_users_figures(crh3_path, tmp_path):
+    """A reproduce directory of an earlier hstrain (no manifest of its own) with a file of the
+    user's in figures/: refused before any step runs."""
+    out = tmp_path / "repro"
+    out.mkdir()
+    reported_run(crh3_path, out / "compare-multimode-printed")
+    assert invoke("report", out).exit_code == 0
+    (out / "figures" / "mine.png").write_bytes(PNG)
+    before = entries(out)
+    assert_one_line(invoke("reproduce", out, "--quick", "-q"), "figures/mine.png")
+    assert entries(out) == before and (out / "figures" / "mine.png").read_bytes() == PNG
+
+
+def test_reproduce_refuses_a_directory_of_the_users(tmp_path):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    assert_one_line(invoke("reproduce", out, "--quick", "-q"), "hstrain did not write")
+    assert entries(out) == {"notes.txt"}
+
+
+@pytest.mark.parametrize("command", ["report", "reproduce"])
+def test_report_and_reproduce_take_the_lock(command, crh3_path, tmp_path):
+    out = tmp_path / "runs"
+    out.mkdir()
+    reported_run(crh3_path, out / "compare-multimode-printed")
+    with locked(out, "report"):  # another hstrain holds the folder
+        args = ("report", out) if command == "report" else ("reproduce", out, "--quick", "-q")
+        assert_one_line(invoke(*args), "another hstrain run is writing there")
+    assert not (out / "report.md").exists()
+
+
+# --- corrupt runs in a report --------------------------------------------------------------------
+
+
+def cut(file: Path, keep: float) -> None:
+    """Keep the first ``keep`` share of a file's bytes (a copy or a write cut short)."""
+    data = file.read_bytes()
+    file.write_bytes(data[: int(len(data) * keep)])
+
+
+@pytest.mark.parametrize(
+    ("damage", "needle"),
+    [
+        ("timeseries-mid-row", "ends in the middle of a row"),
+        ("timeseries-at-a-row", "different numbers of samples"),
+        ("table4-mid-row", "ends in the middle of a row"),
+        ("manifest", "not valid JSON"),
+    ],
+)
+def test_a_corrupted_run_is_skipped_with_a_warning(damage, needle, crh3_path, tmp_path):
+    folder = tmp_path / "runs"
+    good = folder / "a-good"
+    bad = folder / "b-bad"
+    for run in (good, bad):
+        assert invoke("compare", "-s", crh3_path, *SHORT, "-q", "-o", run).exit_code == 0
+    if damage == "timeseries-at-a-row":
+        lines = (bad / "timeseries.csv").read_text().splitlines(keepends=True)
+        (bad / "timeseries.csv").write_text("".join(lines[:-10]))
+    elif damage == "manifest":
+        cut(bad / "manifest.json", 0.5)
+    else:
+        cut(bad / ("timeseries.csv" if damage.startswith("timeseries") else "table4.csv"), 0.7)
+    result = invoke("report", folder)
+    assert result.exit_code == 0, result.output
+    assert result.stderr.count("\n") == 1, result.stderr
+    assert result.stderr.startswith(f"hstrain: warning: report: skipped {bad}: ")
+    assert needle in result.stderr
+    text = (folder / "report.md").read_text()
+    assert "a-good" in text and "b-bad" not in text
+    assert_one_line(invoke("report", bad), needle)  # alone, it is an error
+
+
+# --- names and plans checked before any work -----------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("name", "needle"),
+    [("x" * 300, "at most"), ("two\nlines", "control character"), ("a/b", "slash")],
+    ids=["300-characters", "newline", "slash"],
+)
+def test_a_name_that_cannot_name_a_directory_is_refused(
+    name, needle, crh3_raw, write_toml, tmp_path, monkeypatch
+):
+    monkeypatch.chdir(tmp_path)
+    crh3_raw["name"] = name
+    scenario = write_toml("named.toml", crh3_raw)
+    for args in (("validate", scenario), ("simulate", "-s", scenario, *SHORT, "-q")):
+        assert_one_line(invoke(*args), f"{scenario}: name:", needle)
+    assert entries(tmp_path) == {"named.toml"}
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (("--seeds", "1-100000000"), "100000000 seeds; this sweep holds at most"),
+        (("--seeds", "1-20", "--grid", "network.jitter_ms=" + ",".join(map(str, range(6000)))),
+         "20 seeds; this sweep holds at most 16 (100000 cells)"),
+        (("--seeds", "1", "--grid", "network.jitter_ms=" + ",".join(map(str, range(400))),
+          "--grid", "network.packet_loss=" + ",".join(str(i / 1000) for i in range(300))),
+         "x 120000 grid point(s) x 1 seed(s) = 120000 cells, more than a sweep holds"),
+        (("--seeds", "1", "--duration", "1e9"), "GiB limit"),
+        (("--seeds", "1", "--grid", "simulation.duration_s=5,1e9"),
+         "--grid simulation.duration_s=1000000000.0: "),
+    ],
+    ids=["seeds", "seeds-and-grid", "grid", "memory", "memory-of-a-grid-point"],
+)  # fmt: skip
+def test_an_impossible_sweep_is_refused_before_any_cell(args, needle, tmp_path):
+    result = invoke("sweep", *args, "-q", "-o", tmp_path / "sw")
+    assert_one_line(result, needle)
+    assert entries(tmp_path) == set()
+
+
+def test_out_tilde_is_refused(crh3_path, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert_one_line(simulate(crh3_path, "~"), "'~' was not expanded")
+    assert_one_line(simulate(crh3_path, "~/runs/x"), "'~' was not expanded")
+    assert entries(tmp_path) == set()
+
+
+# --- sweeps into a sweep directory ---------------------------------------------------------------
+
+
+def test_another_sweep_is_refused_a_larger_one_extends(tmp_path):
+    out = tmp_path / "sw"
+    base = ("sweep", "--seeds", "1-2", "--duration", "5", "--methods", "nftsm", "-q", "-o", out)
+    assert invoke(*base).exit_code == 0
+    tables = {name: (out / name).read_bytes() for name in ("results.csv", "summary.csv")}
+    other = list(base)
+    other[2] = "3"
+    assert_one_line(invoke(*other), "holds another sweep", "--force")
+    assert {name: (out / name).read_bytes() for name in tables} == tables
+    more = list(base)
+    more[2] = "1-3"
+    extended = invoke(*more)
+    assert extended.exit_code == 0, extended.output
+    assert "extended the sweep" in extended.stdout and "by 1 cells" in extended.stdout
+    assert "(1 run, 2 reused, 0 failed)" in extended.stdout
+    forced = invoke(*other, "--force")
+    assert forced.exit_code == 0, forced.output
+    assert "(0 run, 1 reused, 0 failed)" in forced.stdout
+    assert list(pd.read_csv(out / "results.csv")["seed"]) == [3]
+
+
+def test_sweep_takes_duration_set_and_records_bundled_names(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    args = ("sweep", "--seeds", "1", "--methods", "nftsm", "--params", "crh3.tuned")
+    result = invoke(*args, "--duration", "5", "--set", "network.jitter_ms=3", "-q", "-o", "sw")
+    assert result.exit_code == 0, result.output
+    results = pd.read_csv(tmp_path / "sw" / "results.csv")
+    assert list(results["scenario_file"]) == ["crh3.toml"]
+    assert list(results["params_file"]) == ["crh3.tuned.toml"]
+    cell = next((tmp_path / "sw" / "cells").iterdir())
+    scenario = json.loads((cell / "manifest.json").read_text())["scenario"]
+    assert scenario["simulation"]["duration_s"] == 5.0
+    assert scenario["network"]["jitter_ms"] == 3.0
+    installed = str(Path(tables.__file__).parents[1])
+    for manifest in (tmp_path / "sw" / "manifest.json", cell / "manifest.json"):
+        assert installed not in manifest.read_text()  # names, not the package's paths
+    assert "sets only [controllers.impso-nftsm]" in result.stderr  # crh3.tuned: for nftsm?
+
+
+# --- full disks ----------------------------------------------------------------------------------
+
+
+def test_a_full_disk_under_the_recording_is_one_line(crh3_path, disk, tmp_path):
+    small = disk("200k")  # room for timeseries.csv and table4.csv, not for run.rrd
+    code, _, err = finished(
+        hstrain(tmp_path, "compare", "-s", crh3_path, *SHORT, "-q", "-o", small / "run")
+    )
+    assert code == 2
+    one_stderr_line(err, "hstrain: error: --out ")
+    assert "No space left on device" in err and "nothing was written" in err
+    assert entries(small) == set()
+
+
+def tune_process(cwd: Path, scenario: Path, out: Path, *, iterations: int, swarm: int):
+    """A tune of 30 s candidates, inline, into ``out``."""
+    return hstrain(
+        cwd, "tune", "-s", scenario, "--iterations", iterations, "--swarm", swarm,
+        "--duration", "30", "--workers", "1", "-q", "-o", out,
+    )  # fmt: skip
+
+
+def iterations_done(out: Path) -> int:
+    """Rows of a running tune's history.csv."""
+    history = out / "history.csv"
+    return len(history.read_text().splitlines()) - 1 if history.exists() else 0
+
+
+def test_a_tune_on_a_full_disk_marks_itself_failed_and_resumes(crh3_path, disk, tmp_path):
+    space = disk("32m")
+    out = space / "tune"
+    tune = tune_process(tmp_path, crh3_path, out, iterations=60, swarm=4)
+    history = out / "history.csv"
+    assert eventually(lambda: iterations_done(out) >= 2)
+    filler = fill(space)
+    code, _, err = finished(tune)
+    assert code == 1, err
+    one_stderr_line(err, f"hstrain: error: --out {out}: cannot write (No space left on device)")
+    assert f"marked failed; free space and continue with --resume {out}" in err
     assert json.loads((out / "manifest.json").read_text())["status"] == "failed"
-    assert not [p for p in out.iterdir() if "part" in p.name]
-    monkeypatch.setattr(common.np, "savez", real)
-    assert invoke("tune", "--resume", out, "-q").exit_code == 0  # space freed: it resumes
-    assert tomllib.loads((out / "tuned.toml").read_text())["controllers"]
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no staging, no reserve
+    filler.unlink()
+    code, _, err = finished(hstrain(tmp_path, "tune", "--resume", out, "-q"))
+    assert code == 0, err
+    assert json.loads((out / "manifest.json").read_text())["status"] == "complete"
+    assert list(pd.read_csv(history)["iteration"]) == list(range(1, 61))
+
+
+def test_a_sweep_on_a_full_disk_keeps_its_cells_and_resumes(disk, tmp_path):
+    space = disk("32m")
+    out = space / "sw"
+    args = ("sweep", "--seeds", "1-40", "--duration", "20", "--methods", "nftsm", "--workers", 1)
+    sweep = hstrain(tmp_path, *args, "-q", "-o", out)
+    assert eventually(lambda: (out / "cells").is_dir() and len(list((out / "cells").iterdir())) > 1)
+    filler = fill(space)
+    code, _, err = finished(sweep)
+    assert code == 1, err
+    one_stderr_line(err, f"hstrain: error: --out {out}: cannot write (No space left on device)")
+    assert "finished cells are kept; free space and run the same command again" in err
+    assert json.loads((out / "manifest.json").read_text())["status"] == "failed"
+    done = {p.name for p in (out / "cells").iterdir()}
+    assert not [name for name in done if name.startswith(".")]
+    assert eventually(lambda: group(sweep.pid) == [], 30), group(sweep.pid)
+    filler.unlink()
+    code, out_text, err = finished(hstrain(tmp_path, *args, "-q", "-o", out))
+    assert code == 0, err
+    assert f"({40 - len(done)} run, {len(done)} reused, 0 failed)" in out_text
+
+
+# --- workers and interrupts ----------------------------------------------------------------------
+
+
+SWEEP_2 = ("sweep", "--seeds", "1-12", "--duration", "30", "--methods", "nftsm", "--workers", 2)
+
+
+def test_no_worker_outlives_a_sweep_that_ends(tmp_path):
+    process = hstrain(tmp_path, "sweep", "--seeds", "1-4", "--duration", "5", "--methods",
+                      "nftsm", "--workers", 2, "-q", "-o", tmp_path / "sw")  # fmt: skip
+    code, _, err = finished(process)
+    assert code == 0, err
+    assert eventually(lambda: group(process.pid) == [], 30), group(process.pid)
+
+
+def test_no_worker_outlives_a_killed_sweep(tmp_path):
+    process = hstrain(tmp_path, *SWEEP_2, "-q", "-o", tmp_path / "sw")
+    assert eventually(lambda: len(group(process.pid)) >= 3)  # hstrain and its two workers
+    process.kill()
+    process.wait()
+    assert eventually(lambda: group(process.pid) == [], 30), group(process.pid)
+
+
+def test_a_killed_worker_fails_its_cells_in_one_line_and_they_rerun(tmp_path):
+    out = tmp_path / "sw"
+    process = hstrain(tmp_path, *SWEEP_2, "-q", "-o", out)
+    assert eventually(lambda: len([p for p in children(process.pid)]) >= 2)
+    assert eventually(lambda: (out / "cells").is_dir() and any((out / "cells").iterdir()))
+    workers = [p for p in children(process.pid) if "resource_tracker" not in cmdline(p)]
+    os.kill(workers[0], 9)
+    code, _, err = finished(process)
+    assert code == 1, err
+    one_stderr_line(err, "hstrain: error: ")
+    assert "cells failed" in err and "run the same command again to retry them" in err
+    assert eventually(lambda: group(process.pid) == [], 30), group(process.pid)
+    code, text, err = finished(hstrain(tmp_path, *SWEEP_2, "-q", "-o", out))
+    assert code == 0, err
+    assert "0 failed" in text
+
+
+def cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+    except OSError:
+        return ""
+
+
+def interrupt(process: subprocess.Popen) -> tuple[int, str, str]:
+    """Ctrl-C at a terminal: SIGINT to the whole process group."""
+    os.killpg(process.pid, 2)
+    return finished(process)
+
+
+def test_ctrl_c_ends_a_pooled_sweep_in_one_line(tmp_path):
+    out = tmp_path / "sw"
+    process = hstrain(tmp_path, *SWEEP_2, "-q", "-o", out)
+    assert eventually(lambda: (out / "cells").is_dir() and any((out / "cells").iterdir()))
+    code, _, err = interrupt(process)
+    assert code == 130
+    one_stderr_line(err, "hstrain: interrupted: the finished cells are kept in ")
+    assert json.loads((out / "manifest.json").read_text())["status"] == "interrupted"
+    assert eventually(lambda: group(process.pid) == [], 30), group(process.pid)
+
+
+@pytest.mark.parametrize("after_iterations", [0, 1, 2, 3, 5, 8])
+def test_ctrl_c_at_any_moment_of_a_tune_is_one_line_and_it_resumes(
+    after_iterations, crh3_path, tmp_path
+):
+    """SIGINT lands wherever the tune is, a compiled kernel included (it used to end in a
+    SystemError traceback and leave the status running)."""
+    out = tmp_path / "tune"
+    tune = tune_process(tmp_path, crh3_path, out, iterations=40, swarm=8)
+    started = (out / "manifest.json").exists
+    assert eventually(lambda: started() and iterations_done(out) >= after_iterations)
+    code, _, err = interrupt(tune)
+    assert code == 130
+    one_stderr_line(err, "hstrain: interrupted: ")
+    status = json.loads((out / "manifest.json").read_text())["status"]
+    assert status == "interrupted"
+    if (out / "checkpoint.npz").exists():
+        assert f"continue with --resume {out}" in err
+        assert invoke("tune", "--resume", out, "-q").exit_code == 0
+        assert json.loads((out / "manifest.json").read_text())["status"] == "complete"
+    else:
+        assert "cannot be resumed; start again with --force" in err
+
+
+@pytest.mark.parametrize("command", ["compare", "reproduce"])
+def test_ctrl_c_in_compare_or_reproduce_is_one_line(command, crh3_path, tmp_path):
+    out = tmp_path / "out"
+    args = (
+        ("compare", "-s", crh3_path, "--duration", "600", "-q", "-o", out)
+        if command == "compare"
+        else ("reproduce", out, "--quick", "-q")
+    )
+    process = hstrain(tmp_path, *args)
+    started = (
+        (lambda: any(tmp_path.glob(".out.hstrain-*")))
+        if command == "compare"
+        else (lambda: (out / "tune-impso" / "history.csv").exists())
+    )
+    assert eventually(started)
+    code, _, err = interrupt(process)
+    assert code == 130
+    one_stderr_line(err, "hstrain: interrupted: ")
+    if command == "compare":
+        assert "nothing was written" in err and entries(tmp_path) == set()
+    else:
+        assert "the finished steps are kept" in err
+    assert eventually(lambda: group(process.pid) == [], 30), group(process.pid)
+
+
+def test_a_lost_dask_scheduler_is_one_line(tmp_path):
+    pytest.importorskip("distributed")
+    dask = Path(sys.executable).with_name("dask")
+    port = 20000 + os.getpid() % 20000
+    address = f"tcp://127.0.0.1:{port}"
+    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    scheduler = subprocess.Popen(
+        [dask, "scheduler", "--port", str(port), "--no-dashboard"], **quiet
+    )
+    worker = subprocess.Popen(
+        [dask, "worker", address, "--nthreads", "1", "--no-dashboard"], **quiet
+    )
+    out = tmp_path / "sw"
+    try:
+        args = ("sweep", "--seeds", "1-60", "--duration", "30", "--methods", "nftsm")
+        sweep = hstrain(tmp_path, *args, "--scheduler", address, "-q", "-o", out)
+        assert eventually(lambda: (out / "cells").is_dir() and any((out / "cells").iterdir()))
+        scheduler.kill()
+        code, _, err = finished(sweep)
+    finally:
+        for process in (scheduler, worker):
+            process.kill()
+            process.wait()
+    assert code == 1, err
+    one_stderr_line(err, f"hstrain: error: --scheduler {address}: lost the connection")
+    assert json.loads((out / "manifest.json").read_text())["status"] == "failed"
+
+
+# --- the command line as a newcomer meets it -----------------------------------------------------
+
+
+COMMANDS = ("simulate", "compare", "tune", "sweep", "report", "scenarios", "validate", "reproduce")
+
+
+def test_help_reads_well():
+    top = invoke("--help").stdout
+    tune_line = next(line for line in top.splitlines() if line.strip().startswith("tune "))
+    assert tune_line.rstrip().endswith("writes tuned.toml.")
+    for command in COMMANDS:
+        text = invoke(command, "--help").stdout
+        types = re.findall(r"<[^>]*>", text)  # a Python type as a placeholder: <list[Path]>
+        assert set(types) <= {"<path>"}, (command, types)  # typer names an argument's kind
+    sweep_help = invoke("sweep", "--help").stdout
+    for option in ("--duration", "--set", "--force", "Short form:", "Long form:"):
+        assert option in sweep_help
+
+
+def test_scenarios_give_whole_sentences():
+    text = invoke("scenarios").stdout
+    line = next(line for line in text.splitlines() if "crh3_realistic.toml" in line)
+    assert line.endswith("a little packet loss.")
+
+
+def test_a_parameter_file_for_other_methods_is_a_warning(tmp_path):
+    result = invoke(
+        "compare", "--params", "crh3.tuned", "--methods", "nftsm,smar", *SHORT, "-q",
+        "-o", tmp_path / "c",
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert result.stderr == (
+        "hstrain: warning: --params crh3.tuned.toml sets only [controllers.impso-nftsm], "
+        "which this run (nftsm, smar) does not use: it changes nothing\n"
+    )
+    used = invoke("compare", "--params", "crh3.tuned", *SHORT, "-q", "-o", tmp_path / "d")
+    assert used.exit_code == 0 and used.stderr == ""
+
+
+def test_a_huge_jitter_is_not_blamed_on_packet_loss(crh3_path, tmp_path):
+    result = simulate(crh3_path, tmp_path / "j", "--set", "network.jitter_ms=1e6")
+    assert result.exit_code == 0, result.output
+    assert result.stderr.startswith("hstrain: warning: no command reached the actuator")
+    assert "jitter_ms" in result.stderr and "packet_loss" not in result.stderr
+
+
+def test_tune_prints_names_and_relative_paths(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    result = invoke("tune", *TUNE, "-o", "runs/t")
+    assert result.exit_code == 0, result.output
+    hint = result.stdout.splitlines()[-1]
+    assert hint == (
+        "use the tuned gains with: hstrain compare --scenario crh3.toml --params runs/t/tuned.toml"
+    )
+
+
+def test_a_path_to_a_bundled_file_outside_the_repository_suggests_its_name(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    result = invoke("compare", "--scenario", "scenarios/crh3_sine.toml", "-o", "x")
+    assert_one_line(result, "the bundled crh3_sine.toml has its name", "e.g. crh3_sine")

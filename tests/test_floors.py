@@ -18,6 +18,7 @@ FLOORS = (
         "hstrain_cli.numpy_loops",
         "hstrain_cli.atomic",
         "hstrain_cli.assignments",
+        "hstrain_cli.interrupts",
     ),
     (
         "hstrain_cli.plant",

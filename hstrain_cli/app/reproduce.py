@@ -26,7 +26,8 @@ FILE] [--tune] [--quick]``.
 
 from __future__ import annotations
 
-import json
+import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -37,12 +38,13 @@ from hstrain_cli.app.tune_run import TuneSettings, run_tune
 from hstrain_cli.atomic import atomic_write
 from hstrain_cli.bundled import DEFAULT_SCENARIO, bundled_file, lookup
 from hstrain_cli.control.registry import METHODS, proposed_method
+from hstrain_cli.errors import HstrainError
 from hstrain_cli.experiment.metrics import TABLE4_ROWS
 from hstrain_cli.experiment.runs import NO_COMPENSATION, compare, simulate
 from hstrain_cli.experiment.stats import paired_difference
-from hstrain_cli.output.report import write_report
-from hstrain_cli.output.run_dir import staged_run
-from hstrain_cli.output.tables import write_run
+from hstrain_cli.output.report import report_in
+from hstrain_cli.output.run_dir import claimed, read_json, staged_run
+from hstrain_cli.output.tables import jsonable, package_versions, write_json, write_run
 from hstrain_cli.scenario import load_scenario
 
 __all__ = ["FULL", "MAIN_RUN", "QUICK", "SWEEPS", "Plan", "main_run_files", "reproduce"]
@@ -55,6 +57,11 @@ COMPARE_SCENARIOS = {
 }
 PERIODS_MS = (64, 128)
 COMPENSATION_PAIRED = "compensation-paired.csv"
+TUNE_HORIZON = "tune-horizon.toml"
+OPTIMIZERS = ("impso", "pso")
+"""The tunes of ``--tune``: IMPSO (whose result is the tuned parameters) and plain PSO."""
+COMMAND = "reproduce"
+VERSION = package_versions()["hstrain"]
 
 
 @dataclass(frozen=True)
@@ -85,10 +92,26 @@ SWEEPS = {
 
 def finished(directory: Path) -> bool:
     """A run directory whose manifest says it is complete (tunes) or exists (runs)."""
-    manifest = directory / "manifest.json"
-    if not manifest.exists():
-        return False
-    return json.loads(manifest.read_text()).get("status", "complete") == "complete"
+    manifest = read_json(directory / "manifest.json")
+    return manifest is not None and manifest.get("status", "complete") == "complete"
+
+
+@dataclass
+class Steps:
+    """The steps of the experiment set: each is announced (a line, and the progress bar's
+    description) as it starts; ``on_step(label, done, total)`` moves a bar."""
+
+    total: int
+    on_step: Callable[[str, int, int], None] | None = None
+    done: int = 0
+
+    def begin(self, label: str, printed: bool = True) -> None:
+        """Step ``label`` starts (a finished one is skipped quietly: ``printed=False``)."""
+        if printed:
+            print(label, flush=True)
+        if self.on_step is not None:
+            self.on_step(label, self.done, self.total)
+        self.done += 1
 
 
 @dataclass(frozen=True)
@@ -124,24 +147,20 @@ QUICK = Plan(
 parameters."""
 
 
-def tune_step(out: Path, optimizer: str, plan: Plan) -> Path:
+def tune_step(out: Path, optimizer: str, plan: Plan, steps: Steps) -> Path:
     """A tune on the default scenario (budget from ``plan``); returns its tuned.toml."""
     directory = out / f"tune-{optimizer}"
+    label = f"tune ({optimizer}, {plan.swarm} x {plan.iterations}) -> {directory}"
+    steps.begin(label, not finished(directory))
     if not finished(directory):
         params = None
         if plan.tune_horizon_s is not None:
-            out.mkdir(parents=True, exist_ok=True)
-            params = out / "tune-horizon.toml"
-            params.write_text(f"[tune]\nduration_s = {plan.tune_horizon_s}\n")
+            params = out / TUNE_HORIZON
+            text = f"[tune]\nduration_s = {plan.tune_horizon_s}\n"
+            atomic_write(params, lambda part: part.write_text(text))
         settings = TuneSettings(
-            str(bundled_file(DEFAULT_SCENARIO)),
-            params and str(params),
-            optimizer,
-            plan.swarm,
-            plan.iterations,
-            42,
+            DEFAULT_SCENARIO, params and str(params), optimizer, plan.swarm, plan.iterations, 42
         )
-        print(f"tune ({optimizer}, {plan.swarm} x {plan.iterations}) -> {directory}", flush=True)
         resume = (directory / "checkpoint.npz").exists()
         run_tune(
             settings,
@@ -154,11 +173,11 @@ def tune_step(out: Path, optimizer: str, plan: Plan) -> Path:
     return directory / "tuned.toml"
 
 
-def run_step(directory: Path, scenario, command: str, job) -> None:
+def run_step(directory: Path, scenario, command: str, job, steps: Steps) -> None:
     """One simulate/compare run, written atomically, skipped if already there."""
+    steps.begin(f"{command} {scenario.name} -> {directory}", not finished(directory))
     if finished(directory):
         return
-    print(f"{command} {scenario.name} -> {directory}", flush=True)
     with staged_run(directory, command, force=True) as tmp:
         write_run(tmp, job(), scenario, command, ["reproduce", directory.name])
 
@@ -180,14 +199,16 @@ def parameter_sets(plan: Plan, tuned: Path) -> dict[str, tuple[Path, ...]]:
     return sets
 
 
-def sweep_step(out: Path, step: SweepStep, tag: str, files: tuple[Path, ...], plan: Plan) -> Path:
+def sweep_step(
+    out: Path, step: SweepStep, tag: str, files: tuple[Path, ...], plan: Plan, steps: Steps
+) -> Path:
     """One claim's sweep for one parameter set into ``out/sweep-<name>-<tag>``."""
     directory = out / f"sweep-{step.name}-{tag}"
     grid = list(step.grid)
     if plan.sweep_horizon_s is not None:
         grid.append(f"simulation.duration_s={plan.sweep_horizon_s}")
     params = [PARAMS_JOIN.join(str(f) for f in files)] if files else []
-    print(f"sweep {step.scenario} ({tag}, seeds {plan.seeds}) -> {directory}", flush=True)
+    steps.begin(f"sweep {step.scenario} ({tag}, seeds {plan.seeds}) -> {directory}")
     outcome = sweep(
         directory,
         [bundled_file(step.scenario)],
@@ -226,12 +247,12 @@ def compensation_paired(directories: dict[str, Path]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def run_sweeps(out: Path, plan: Plan, tuned: Path) -> None:
+def run_sweeps(out: Path, plan: Plan, tuned: Path, steps: Steps) -> None:
     """Every claim's sweep for every parameter set, then the compensation pairs."""
     compensation = {}
     for tag, files in parameter_sets(plan, tuned).items():
         for name in plan.sweeps:
-            directory = sweep_step(out, SWEEPS[name], tag, files, plan)
+            directory = sweep_step(out, SWEEPS[name], tag, files, plan, steps)
             if name == "compensation":
                 compensation[tag] = directory
     if compensation:
@@ -239,13 +260,14 @@ def run_sweeps(out: Path, plan: Plan, tuned: Path) -> None:
         atomic_write(out / COMPENSATION_PAIRED, lambda p: frame.to_csv(p, index=False))
 
 
-def single_runs(out: Path, plan: Plan, tuned: Path) -> None:
+def single_runs(out: Path, plan: Plan, tuned: Path, steps: Steps) -> None:
     """The one-seed compare and simulate runs behind the paper's figures."""
     for tag in plan.parameter_sets:
         params = None if tag == "printed" else tuned
         for name in plan.compare:
             sc = load_scenario(bundled_file(COMPARE_SCENARIOS[name]), params)
-            run_step(out / f"compare-{name}-{tag}", sc, "compare", lambda s=sc: compare(s))
+            directory = out / f"compare-{name}-{tag}"
+            run_step(directory, sc, "compare", lambda s=sc: compare(s), steps)
         for period in PERIODS_MS:
             overrides = {"network": {"characteristic_period_ms": period}}
             sc = load_scenario(bundled_file("crh3_sine.toml"), params, overrides)
@@ -256,11 +278,57 @@ def single_runs(out: Path, plan: Plan, tuned: Path) -> None:
                     sc,
                     "simulate",
                     lambda s=sc, c=on: simulate(s, proposed_method().name, compensation=c),
+                    steps,
                 )
 
 
-def reproduce(out: Path, tuned: Path | None = None, plan: Plan = FULL) -> tuple[Path, Path]:
-    """Run every step into ``out`` and write the report; returns (report.md, report.html).
+def entries(plan: Plan) -> list[str]:
+    """Every name the experiment set writes into its directory (its steps, in order)."""
+    tunes = [f"tune-{optimizer}" for optimizer in OPTIMIZERS] if plan.tune else []
+    runs = [
+        name
+        for tag in plan.parameter_sets
+        for name in [
+            *(f"compare-{c}-{tag}" for c in plan.compare),
+            *(f"compensation-{p}ms-{s}-{tag}" for p in PERIODS_MS for s in ("on", "off")),
+        ]
+    ]
+    tags = [*plan.parameter_sets, *(["alltuned"] if "tuned" in plan.parameter_sets else [])]
+    sweeps = [f"sweep-{name}-{tag}" for tag in tags for name in plan.sweeps]
+    return [*tunes, *runs, *sweeps]
+
+
+def own_files(plan: Plan) -> list[str]:
+    """What ``claimed`` may find in the directory of a reproduce: its steps and files."""
+    return ["manifest.json", COMPENSATION_PAIRED, TUNE_HORIZON, *entries(plan)]
+
+
+def step_count(plan: Plan, tuned: Path) -> int:
+    """The steps of ``reproduce``: tunes, one-seed runs, sweeps and the report."""
+    sweeps = len(parameter_sets(plan, tuned)) * len(plan.sweeps)
+    runs = len(plan.parameter_sets) * (len(plan.compare) + 2 * len(PERIODS_MS))
+    return (len(OPTIMIZERS) if plan.tune else 0) + runs + sweeps + 1
+
+
+def check_plan(out: Path, plan: Plan) -> None:
+    """A directory holding a reproduce of another plan (say --quick) is refused: its
+    finished steps would be taken for this plan's."""
+    before = read_json(out / "manifest.json")
+    if before is not None and before.get("plan") != jsonable(dataclasses.asdict(plan)):
+        raise HstrainError(
+            f"--out {out}: holds a reproduce of another plan (--quick, --tune); choose another "
+            "directory"
+        )
+
+
+def reproduce(
+    out: Path,
+    tuned: Path | None = None,
+    plan: Plan = FULL,
+    on_step: Callable[[str, int, int], None] | None = None,
+) -> tuple[Path, Path]:
+    """Run every step into ``out`` (claimed and locked as a run directory is; a finished step
+    is kept) and write the report; returns (report.md, report.html).
 
     ``tuned`` is the tuned parameter file (checked first). Without it, the plan's IMPSO tune
     gives it if the plan tunes (the quick plan's tunes are too small: it uses the bundled
@@ -268,16 +336,21 @@ def reproduce(out: Path, tuned: Path | None = None, plan: Plan = FULL) -> tuple[
     """
     if tuned is not None:  # a bad --tuned file fails now, not after the printed-parameter runs
         load_scenario(bundled_file(DEFAULT_SCENARIO), tuned)
-    out.mkdir(parents=True, exist_ok=True)
-    if plan.tune:
-        tuned_by_tune = tune_step(out, "impso", plan)
-        tune_step(out, "pso", plan)
-        if tuned is None and plan is not QUICK:
-            tuned = tuned_by_tune
-    tuned = tuned or bundled_file("crh3.tuned.toml")
-    single_runs(out, plan, tuned)
-    run_sweeps(out, plan, tuned)
-    return write_report(out)
+    again = out.is_dir() and any(out.iterdir())
+    with claimed(out, COMMAND, resume=again, own=own_files(plan)) as target:
+        check_plan(target, plan)
+        data = {"command": COMMAND, "plan": dataclasses.asdict(plan), "files": own_files(plan)}
+        write_json(target / "manifest.json", {"hstrain_version": VERSION, **data})
+        steps = Steps(step_count(plan, tuned or bundled_file("crh3.tuned.toml")), on_step)
+        if plan.tune:
+            tuned_by_tune = [tune_step(out, name, plan, steps) for name in OPTIMIZERS][0]
+            if tuned is None and plan is not QUICK:
+                tuned = tuned_by_tune
+        tuned = tuned or bundled_file("crh3.tuned.toml")
+        single_runs(out, plan, tuned, steps)
+        run_sweeps(out, plan, tuned, steps)
+        steps.begin(f"report -> {out}")
+        return report_in(out)
 
 
 def main_run_files(out: Path) -> dict[str, Path]:

@@ -28,7 +28,7 @@ import tomli_w
 
 from hstrain_cli.atomic import atomic_write
 from hstrain_cli.control.registry import TUNABLE, get_method, proposed_method
-from hstrain_cli.errors import HstrainError
+from hstrain_cli.errors import HstrainError, RunError
 from hstrain_cli.estimation.rbfnn import table3
 from hstrain_cli.experiment.executor import Executor, InlineExecutor, make_executor
 from hstrain_cli.experiment.stats import describe
@@ -39,11 +39,12 @@ from hstrain_cli.experiment.tuning import (
     validate,
     validation_seeds,
 )
+from hstrain_cli.interrupts import plain_interrupts, sigint_ignored
 from hstrain_cli.optim import IterationState
 from hstrain_cli.optim.common import near_bounds
 from hstrain_cli.optim.registry import OPTIMIZERS, load_solver, make_solver, parse_options
 from hstrain_cli.output.default_out import out_or_default
-from hstrain_cli.output.run_dir import claimed, remove_own_files, write_error
+from hstrain_cli.output.run_dir import claimed, remove_run, reserved, write_error
 from hstrain_cli.output.swarm_trace import SwarmTrace
 from hstrain_cli.output.tables import jsonable, manifest, package_versions, write_json
 from hstrain_cli.scenario import Scenario, load_scenario, overrides_from, scenario_to_dict
@@ -125,7 +126,7 @@ def new_settings(
         raise HstrainError(f"--method: cannot tune {method!r}; allowed: {', '.join(TUNABLE)}")
     parse_options(name, options)  # one-line error now, not after the first iteration
     return out, TuneSettings(
-        scenario_file=sc.origin.path,
+        scenario_file=sc.origin.label,
         params_file=params_files(sc),
         optimizer=name,
         swarm=swarm or sc.tune.swarm,
@@ -141,7 +142,7 @@ def new_settings(
 
 def params_files(sc: Scenario) -> str | tuple[str, ...] | None:
     """The scenario's ``--params`` files as TuneSettings records them (one: a string)."""
-    paths = tuple(o.path for o in sc.params_origins)
+    paths = tuple(o.label for o in sc.params_origins)
     return paths[0] if len(paths) == 1 else (paths or None)
 
 
@@ -362,6 +363,11 @@ def tune_manifest(
     )
 
 
+Stage = Callable[[str, int, int], None]
+"""``on_stage(name, done, total)``: the tune's work after its iterations (Table 3, the
+validation seeds, the recording), for a progress bar."""
+
+
 def run_tune(
     settings: TuneSettings,
     out: Path,
@@ -370,15 +376,17 @@ def run_tune(
     force: bool = False,
     argv: list[str] | None = None,
     on_iteration: Callable[[IterationState, int], None] | None = None,
+    on_stage: Stage | None = None,
     workers: int | None = 1,
     warn: Callable[[str], None] | None = None,
 ) -> dict[str, Path]:
-    """Tune into ``out`` (locked while it runs); Ctrl-C leaves the best-so-far ``tuned.toml``
-    and re-raises; a failed write marks the tune failed and is one line. ``workers`` processes
-    run each batch, its seeds or parts of it (1: inline, None: one per core; ``tune_executor``);
-    ``warn`` receives warnings (coordinates at a bound, validation markedly worse than
-    training)."""
-    with claimed(out, "tune", force=force, resume=resume) as target:
+    """Tune into ``out`` (locked while it runs); Ctrl-C at any moment marks the tune
+    ``interrupted``, leaves the best-so-far ``tuned.toml`` and re-raises; a failed write (a full
+    disk) marks it ``failed`` and is one line (RunError, saying whether it resumes).
+    ``workers`` processes run each batch, its seeds or parts of it (1: inline, None: one per
+    core; ``tune_executor``); ``warn`` receives warnings (coordinates at a bound, validation
+    markedly worse than training)."""
+    with claimed(out, "tune", force=force, resume=resume) as target, reserved(target) as release:
         scenario = settings.scenario()
         with tune_executor(settings, scenario, workers) as executor:
             problem = tuning_problem(
@@ -392,13 +400,14 @@ def run_tune(
             if resume:
                 check_resumable(target, settings, scenario)
             else:
-                remove_own_files(target, "tune")
+                remove_run(target, "tune")
             solver = solver_for(settings, problem, target, resume)
-            job = TuneJob(settings, scenario, problem, target, argv or [], executor, warn)
+            job = TuneJob(settings, scenario, problem, target, argv or [], executor, warn, on_stage)
             try:
                 return job.run(solver, resume, on_iteration)
             except OSError as exc:
-                raise write_error(out, exc, job.mark_failed(exc)) from None
+                release()  # room to record the failure on a full disk
+                raise write_error(out, exc, job.mark_failed(exc), RunError) from None
 
 
 def tune_executor(settings: TuneSettings, scenario: Scenario, workers: int | None) -> Executor:
@@ -423,6 +432,7 @@ class TuneJob:
     argv: list[str]
     executor: Executor
     warn: Callable[[str], None] | None = None
+    on_stage: Stage | None = None
 
     @property
     def files(self) -> dict[str, Path]:
@@ -445,7 +455,11 @@ class TuneJob:
             self.warn(line)
 
     def write_manifest(self, status: str, **extra) -> None:
-        data = tune_manifest(self.settings, self.scenario, self.problem, self.argv, status, **extra)
+        """The manifest with ``status``; it lists every file the tune writes."""
+        names = sorted({*(p.name for p in self.files.values()), CHECKPOINT, SWARM})
+        data = tune_manifest(
+            self.settings, self.scenario, self.problem, self.argv, status, files=names, **extra
+        )
         write_json(self.files["manifest.json"], data)
 
     def mark_failed(self, exc: OSError) -> str:
@@ -458,40 +472,65 @@ class TuneJob:
             return f"the tune is marked failed; free space and continue with --resume {self.out}"
         return "the tune is marked failed; it cannot be resumed"
 
+    def stage(self, name: str, done: int = 0, total: int = 1) -> None:
+        """Pass the stage of the work after the iterations on."""
+        if self.on_stage is not None:
+            self.on_stage(name, done, total)
+
     def run(self, solver, resume: bool, on_iteration) -> dict[str, Path]:
-        """Iterate, checkpointing each step, then write the results."""
+        """Iterate, checkpointing each step, then write the results; Ctrl-C at any moment
+        (inside a compiled kernel too) marks the tune interrupted."""
+        self.write_manifest("running")
+        try:
+            with plain_interrupts():
+                return self.finish(solver, self.iterate(solver, resume, on_iteration))
+        except KeyboardInterrupt:
+            with sigint_ignored():  # a second Ctrl-C does not cut the record short
+                if solver.nit > 0:
+                    so_far = solver.result()
+                    self.write_tuned(so_far)
+                self.write_manifest("interrupted")
+            raise
+
+    def iterate(self, solver, resume: bool, on_iteration) -> SwarmTrace:
+        """Run the solver to its end, writing history, swarm trace and checkpoint each step;
+        the whole swarm trace."""
+        trace = swarm_trace_for(self.problem, solver, self.out, resume, self.settings.swarm)
+        history = self.files["history.csv"]
+        while not solver.done:
+            state = solver.step()
+            trace = trace.add(state.iteration, solver.fitness, state.x)
+            trace.save(self.out / SWARM)
+            atomic_write(history, lambda p: solver.history.to_csv(p, index=False))
+            solver.save_state(self.out / CHECKPOINT)
+            if on_iteration is not None:
+                on_iteration(state, solver.nit)
+        return trace
+
+    def write_tuned(self, result) -> None:
+        """tuned.toml of a result (the best so far, or the final one)."""
+        command = command_line(self.argv)
+        write_tuned_toml(
+            self.files["tuned.toml"], self.problem, result.x, float(result.fun), command
+        )
+
+    def finish(self, solver, trace: SwarmTrace) -> dict[str, Path]:
+        """tuned.toml, Table 3, the validation, tune.rrd and the complete manifest."""
         from hstrain_cli.output.rerun_log import log_tune
 
         files, problem = self.files, self.problem
-        trace = swarm_trace_for(problem, solver, self.out, resume, self.settings.swarm)
-        self.write_manifest("running")
-        command = command_line(self.argv)
-        best: IterationState | None = None
-        try:
-            while not solver.done:
-                best = solver.step()
-                trace = trace.add(best.iteration, solver.fitness, best.x)
-                trace.save(self.out / SWARM)
-                atomic_write(files["history.csv"], lambda p: solver.history.to_csv(p, index=False))
-                solver.save_state(self.out / CHECKPOINT)
-                if on_iteration is not None:
-                    on_iteration(best, solver.nit)
-        except KeyboardInterrupt:
-            if best is not None or resume:
-                so_far = solver.result()
-                write_tuned_toml(files["tuned.toml"], problem, so_far.x, float(so_far.fun), command)
-            self.write_manifest("interrupted")
-            raise
         result = solver.result()
-        write_tuned_toml(files["tuned.toml"], problem, result.x, float(result.fun), command)
+        self.write_tuned(result)
         hits = bound_hits(problem, result.x)
         for line in bound_warnings(hits):
             self.warning(line)
         if self.has_rbf:
+            self.stage("table 3")
             tuned = problem.params_for(result.x)
             frame = table3(rng=np.random.default_rng(self.settings.seed), params=tuned.rbf)
             atomic_write(files["table3.csv"], lambda p: frame.to_csv(p, index=False))
         validation = self.validation(result)
+        self.stage("tune.rrd")
         recording = f"{self.scenario.name}-tune-{self.settings.seed}"
         log_tune(solver.history, trace, files["tune.rrd"], recording_id=recording)
         self.write_manifest(
@@ -510,7 +549,14 @@ class TuneJob:
         if n == 0:
             return None
         seeds = validation_seeds(self.settings.seed, len(self.problem.seeds), n)
-        values = validate(self.problem, self.scenario, result.x, seeds)
+        self.stage("validate", 0, n)
+        values = validate(
+            self.problem,
+            self.scenario,
+            result.x,
+            seeds,
+            on_done=lambda done: self.stage("validate", done, n),
+        )
         summary = describe(values)
         rows = [(key, summary[key]) for key in ("mean", "ci_low", "ci_high")]
         table = pd.DataFrame(list(zip(seeds, values)) + rows, columns=["seed", "fitness"])

@@ -18,14 +18,20 @@ once.
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import logging
 import os
 import signal
+import sys
+import threading
+import time
 import traceback
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from hstrain_cli.errors import HstrainError
+from hstrain_cli.errors import HstrainError, RunError
+from hstrain_cli.interrupts import is_interrupt, plain_interrupts, sigint_ignored
 
 __all__ = [
     "DASK_INSTALL_HINT",
@@ -127,13 +133,16 @@ class Executor:
 
 
 def outcome_of(get: Callable[[], Any], capture: bool) -> Any:
-    """``get()``, or its exception as a Failure when capturing."""
-    if not capture:
-        return get()
-    try:
-        return get()
-    except Exception as exc:
-        return Failure.of(exc)
+    """``get()``, or its exception as a Failure when capturing (never Ctrl-C's)."""
+    with plain_interrupts():
+        if not capture:
+            return get()
+        try:
+            return get()
+        except Exception as exc:
+            if is_interrupt(exc):
+                raise
+            return Failure.of(exc)
 
 
 class InlineExecutor(Executor):
@@ -146,9 +155,28 @@ class InlineExecutor(Executor):
             yield index, outcome_of(lambda item=item: fn(item), capture)
 
 
-def ignore_sigint() -> None:
-    """Pool workers leave Ctrl-C to the main process, which stops them."""
+PR_SET_PDEATHSIG = 1
+"""prctl(2): the signal a Linux process gets when its parent dies."""
+
+
+def start_worker(parent_pid: int) -> None:
+    """A pool worker leaves Ctrl-C to the main process, which stops it, and never outlives
+    that process: on Linux the kernel kills it when its parent dies (even by SIGKILL);
+    elsewhere a thread watches the parent."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if sys.platform.startswith("linux"):
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    else:
+        threading.Thread(target=watch_parent, args=(parent_pid,), daemon=True).start()
+    if os.getppid() != parent_pid:  # the parent died before the line above
+        os._exit(1)
+
+
+def watch_parent(parent_pid: int) -> None:
+    """End this process once its parent has gone."""
+    while os.getppid() == parent_pid:
+        time.sleep(0.5)
+    os._exit(1)
 
 
 class PoolExecutor(Executor):
@@ -175,7 +203,8 @@ class PoolExecutor(Executor):
             self.pool = ProcessPoolExecutor(
                 min(self.workers, n_items),
                 mp_context=multiprocessing.get_context("spawn"),
-                initializer=ignore_sigint,
+                initializer=start_worker,
+                initargs=(os.getpid(),),
             )
         return self.pool
 
@@ -184,7 +213,8 @@ class PoolExecutor(Executor):
         from concurrent.futures.process import BrokenProcessPool
 
         pool = self.ensure_pool(len(items))
-        pending = {pool.submit(fn, item): i for i, item in enumerate(items)}
+        with sigint_ignored():  # the workers it starts ignore Ctrl-C from their first instant
+            pending = {pool.submit(fn, item): i for i, item in enumerate(items)}
         broken = False
         try:
             while pending:
@@ -234,6 +264,13 @@ def check_address(address: str) -> None:
         ) from None
 
 
+def quiet_dask_logs() -> None:
+    """Dask logs a lost scheduler as tracebacks; hstrain says it in one line (``run``)."""
+    for name in ["distributed", *logging.root.manager.loggerDict]:
+        if name.split(".")[0] == "distributed":
+            logging.getLogger(name).setLevel(logging.CRITICAL)
+
+
 class DaskExecutor(Executor):
     """The workers of the Dask distributed scheduler at ``address`` (e.g. tcp://host:8786)."""
 
@@ -245,6 +282,7 @@ class DaskExecutor(Executor):
         except ImportError:
             raise HstrainError(DASK_INSTALL_HINT) from None
         check_address(address)
+        quiet_dask_logs()
         try:
             self.client = distributed.Client(address, timeout=timeout_s, set_as_default=False)
         except (OSError, TimeoutError, ValueError) as exc:
@@ -267,6 +305,11 @@ class DaskExecutor(Executor):
             for future in as_completed(futures, loop=self.client.loop):
                 i = index[future.key]
                 outcome = outcome_of(future.result, capture)
+                if isinstance(outcome, Failure) and self.client.status != "running":
+                    raise RunError(
+                        f"--scheduler {self.address}: lost the connection to the Dask scheduler; "
+                        "what finished is kept: run the same command again once it is back"
+                    )
                 futures[i] = None  # the last reference: the cluster may forget the result
                 yield i, outcome
         except BaseException:

@@ -51,6 +51,25 @@ PER_LOOP_SERIES = (
 """The (B, N) arrays of a SimulationResult."""
 
 
+def undelivered(network: dict) -> str:
+    """Why no command of a realisation reached the actuator: its packets (sensor samples to the
+    ATO, commands to the actuator) were lost, or came after newer ones (model.md §3)."""
+    lost = sum(network.get(f"{kind}_lost", 0) for kind in ("samples", "commands"))
+    late = sum(
+        network.get(f"{kind}_{fate}", 0)
+        for kind in ("samples", "commands")
+        for fate in ("overwritten", "superseded")
+    )
+    if not late:
+        return "every packet was lost: network.packet_loss is too high"
+    if not lost:
+        return "packets came after newer ones: the network's delays (jitter_ms) are too long"
+    return (
+        f"{lost} packets were lost (network.packet_loss), {late} came after newer ones "
+        "(the delays, jitter_ms)"
+    )
+
+
 @dataclass
 class SimulationResult:
     """Time series of B loops over N control samples (arrays (B, N) unless noted), SI units.
@@ -167,9 +186,10 @@ class SimulationResult:
             )
         if stopped_at is not None:
             self.notes.append(f"every loop stopped; the run ended at t = {self.t_s[-1]:.2f} s")
-        if self.realised.get("network", {}).get("commands_delivered", 1) == 0:
+        network = self.realised.get("network", {})
+        if network.get("commands_delivered", 1) == 0:
             self.warnings.append(
-                "no command reached the actuator (network.packet_loss too high): every loop ran "
+                f"no command reached the actuator ({undelivered(network)}): every loop ran "
                 "uncontrolled; table4.csv shows commands_delivered = 0"
             )
         return self

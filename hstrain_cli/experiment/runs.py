@@ -9,6 +9,7 @@ from hstrain_cli.errors import HstrainError
 from hstrain_cli.experiment.build import build_experiment
 from hstrain_cli.experiment.engine import LoopGroup, run_batch
 from hstrain_cli.experiment.result import SimulationResult
+from hstrain_cli.interrupts import plain_interrupts
 from hstrain_cli.scenario import Scenario
 
 __all__ = ["compare", "method_group", "parse_methods", "simulate"]
@@ -60,9 +61,9 @@ def simulate(
     progress: Callable[[float], None] | None = None,
 ) -> SimulationResult:
     """One closed loop of ``method`` on the scenario's train, line and network (model.md §12)."""
-    return run_batch(
-        build_experiment(scenario, seed), [method_group(scenario, method, compensation)], progress
-    )
+    group = method_group(scenario, method, compensation)
+    with plain_interrupts():  # Ctrl-C inside a compiled kernel: a KeyboardInterrupt
+        return run_batch(build_experiment(scenario, seed), [group], progress)
 
 
 def compare(
@@ -74,4 +75,5 @@ def compare(
 ) -> SimulationResult:
     """Every method in one batch on one realisation (common random numbers, model.md §12)."""
     groups = [method_group(scenario, m) for m in methods]
-    return run_batch(build_experiment(scenario, seed, len(groups)), groups, progress)
+    with plain_interrupts():
+        return run_batch(build_experiment(scenario, seed, len(groups)), groups, progress)

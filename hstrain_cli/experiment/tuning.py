@@ -11,6 +11,8 @@ PENALTY on that seed. The seeds can run in parallel through an executor.
 from __future__ import annotations
 
 import dataclasses
+import itertools
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -22,6 +24,7 @@ from hstrain_cli.experiment.build import Experiment, build_experiment
 from hstrain_cli.experiment.engine import LoopGroup, prepare, run_batch
 from hstrain_cli.experiment.executor import Executor, InlineExecutor
 from hstrain_cli.experiment.metrics import fitness
+from hstrain_cli.interrupts import plain_interrupts
 from hstrain_cli.params import RangeError
 
 __all__ = [
@@ -114,7 +117,8 @@ class TuningProblem:
         """Run every particle of X (P, dim) as one batch on seed k; the SimulationResult."""
         params = tuple(self.params_for(x) for x in np.atleast_2d(X))
         group = LoopGroup(self.method, params, "candidate", self.compensation)
-        return run_batch(self.experiments[k], [group])
+        with plain_interrupts():
+            return run_batch(self.experiments[k], [group])
 
     def per_seed(self, X: np.ndarray) -> np.ndarray:
         """Eq. 35 of every particle on every seed, shape (seeds, P).
@@ -195,12 +199,21 @@ def tuning_scenario(scenario):
     return dataclasses.replace(scenario, simulation=simulation)
 
 
-def validate(problem: TuningProblem, scenario, x: np.ndarray, seeds) -> list[float]:
+def validate(
+    problem: TuningProblem,
+    scenario,
+    x: np.ndarray,
+    seeds,
+    on_done: Callable[[int], None] | None = None,
+) -> list[float]:
     """Eq. 35 of the particle ``x`` on each of ``seeds`` (held out from the tune), on the tuning
-    horizon, through the problem's executor (which also draws each seed's realisation)."""
+    horizon, through the problem's executor (which also draws each seed's realisation);
+    ``on_done(n)`` after each of them (n done so far)."""
     bare = dataclasses.replace(problem, experiments=(), executor=InlineExecutor())
     items = [(bare, tuning_scenario(scenario), s, x) for s in seeds]
-    return [float(v[0]) for v in problem.executor.map(held_out_fitness, items)]
+    done = itertools.count(1)
+    report = None if on_done is None else (lambda index, value: on_done(next(done)))
+    return [float(v[0]) for v in problem.executor.map(held_out_fitness, items, on_done=report)]
 
 
 def held_out_fitness(item: tuple[TuningProblem, object, int, np.ndarray]) -> np.ndarray:

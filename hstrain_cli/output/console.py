@@ -14,7 +14,8 @@ from collections.abc import Callable, Iterator
 __all__ = ["Update", "interrupted", "progress_bar", "warn"]
 
 Update = Callable[..., None]
-"""``update(completed, **fields)``: move a bar to ``completed`` and set its fields."""
+"""``update(completed, **fields)``: move a bar to ``completed`` and set its fields (and
+``description`` or ``total``)."""
 PERCENT = "{task.percentage:>3.0f}%"
 COUNT = "{task.completed}/{task.total}"
 
@@ -49,14 +50,16 @@ def progress_bar(
     update at least ``after_s`` after the start; None if ``quiet``.
 
     ``counts`` and ``detail`` are rich column templates (``detail`` may use the fields an
-    update sets, e.g. ``"best {task.fields[best]:.6g}"``).
+    update sets, e.g. ``"best {task.fields[best]:.6g}"``); an update may also change the
+    ``description`` (``label`` at first) and the ``total``, e.g. for the stage after the main
+    work (writing the files), so that the bar never stands still unexplained.
     """
     if quiet:
         yield None
         return
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-    columns = [TextColumn(label), BarColumn(), TextColumn(counts)]
+    columns = [TextColumn("{task.description}"), BarColumn(), TextColumn(counts)]
     columns += [TextColumn(detail)] if detail else []
     bar = Progress(*columns, TimeRemainingColumn(), transient=transient)
     start = time.monotonic()
@@ -67,8 +70,9 @@ def progress_bar(
         if task is None:
             if time.monotonic() - start < after_s:
                 return
+            own = {k: v for k, v in fields.items() if k not in ("description", "total")}
+            task = bar.add_task(label, total=total, **own)  # the fields before it is drawn
             bar.start()
-            task = bar.add_task(label, total=total, completed=completed, **fields)
         bar.update(task, completed=completed, **fields)
 
     try:

@@ -14,14 +14,16 @@ This module assembles the document and writes it; runs are read by `runs_io`, ta
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
+from hstrain_cli.atomic import atomic_write, staging_dir
 from hstrain_cli.control.registry import proposed_method
 from hstrain_cli.errors import HstrainError
+from hstrain_cli.output.console import warn
 from hstrain_cli.output.report_document import (
     Block,
     Heading,
@@ -33,9 +35,17 @@ from hstrain_cli.output.report_document import (
 )
 from hstrain_cli.output.report_figures import FigureJob, figure_jobs, sweep_jobs
 from hstrain_cli.output.report_tables import runs_table, sweep_blocks, table4_blocks, tune_blocks
-from hstrain_cli.output.runs_io import Run, Sweep, find_runs, find_sweeps, first_line
+from hstrain_cli.output.run_dir import (
+    FIGURES_RECORD,
+    REPORT_TITLE,
+    foreign_report_files,
+    locked,
+    own_figures,
+    sha256_of,
+)
+from hstrain_cli.output.runs_io import Run, Sweep, first_line, reported_runs, run_directories
 
-__all__ = ["report_blocks", "write_report"]
+__all__ = ["report_blocks", "report_in", "write_report"]
 
 
 def report_title(path: Path) -> str:
@@ -101,36 +111,30 @@ def run_tables(runs: Sequence[Run]) -> list[Block]:
     return blocks
 
 
-REPORT_TITLE = "hstrain report"
-"""The start of every report's title: a report.md/report.html without it is not hstrain's."""
-
-
 def check_replaceable(path: Path) -> None:
     """Refuse to replace a report.md, report.html or figures/ in ``path`` that an earlier
     ``hstrain report`` did not write (hstrain never deletes a file it did not write)."""
-    for name in ("report.md", "report.html"):
-        file = path / name
-        if file.exists() and not (
-            file.is_file() and REPORT_TITLE in file.read_text(errors="replace")[:4000]
-        ):
-            raise HstrainError(f"report: {file} was not written by hstrain report; move it away")
-    figures_dir = path / "figures"
-    if figures_dir.exists() and not (
-        figures_dir.is_dir()
-        and (path / "report.md").is_file()
-        and all(p.suffix == ".png" and p.is_file() for p in figures_dir.iterdir())
-    ):
+    foreign = foreign_report_files(path)
+    if foreign:
         raise HstrainError(
-            f"report: {figures_dir} holds files hstrain report did not write; move it away"
+            f"report: {path / foreign[0]} was not written by hstrain report (or was changed "
+            "since); move it away"
         )
 
 
 def install(staging: Path, path: Path) -> tuple[Path, Path]:
-    """Move the staged ``figures/``, report.md and report.html into ``path``."""
+    """Move the staged figures, report.md and report.html into ``path``, each file in one
+    step; the earlier report's figures that this one does not draw go, and nothing else."""
     figures_dir = path / "figures"
-    if figures_dir.exists():
-        figures_dir.rename(staging / "previous-figures")
-    (staging / "figures").rename(figures_dir)
+    new = {p.name: sha256_of(p) for p in (staging / "figures").glob("*.png")}
+    figures_dir.mkdir(exist_ok=True)
+    for old in own_figures(path):
+        if old.name not in new:
+            old.unlink()
+    for name in new:
+        os.replace(staging / "figures" / name, figures_dir / name)
+    record = json.dumps({"files": new}, indent=2) + "\n"
+    atomic_write(figures_dir / FIGURES_RECORD, lambda part: part.write_text(record))
     outputs = (path / "report.md", path / "report.html")
     for output in outputs:
         os.replace(staging / output.name, output)
@@ -138,6 +142,15 @@ def install(staging: Path, path: Path) -> tuple[Path, Path]:
 
 
 def write_report(path: Path) -> tuple[Path, Path]:
+    """``hstrain report``: lock ``path`` (as the other commands lock theirs) and write the
+    report there (:func:`report_in`)."""
+    path = Path(path)
+    run_directories(path)  # a missing path or one without runs: that error first
+    with locked(path, "report"):
+        return report_in(path)
+
+
+def report_in(path: Path) -> tuple[Path, Path]:
     """Write ``report.md``, a self-contained ``report.html`` and ``figures/*.png`` into ``path``.
 
     Parameters
@@ -163,11 +176,13 @@ def write_report(path: Path) -> tuple[Path, Path]:
     Figures are drawn only when some run has their data (model.md §12; paper Figures 3-5).
     """
     path = Path(path)
-    runs, sweeps = find_runs(path), find_sweeps(path)
+    runs, sweeps, skipped = reported_runs(path)
+    for item in skipped:
+        warn(f"report: skipped {item.directory}: {item.reason}")
     check_replaceable(path)
     jobs, sweep_figures = figure_jobs(runs), list(sweep_jobs(sweeps))
     try:
-        staging = Path(tempfile.mkdtemp(prefix=".report-", dir=path))
+        staging = staging_dir(path, ".report-hstrain-")
     except OSError as error:
         raise HstrainError(f"report: cannot write in {path} ({first_line(error)})") from None
     try:

@@ -2,47 +2,64 @@
 
 ``--out`` names a directory hstrain owns (model.md §12). Before any simulation, :func:`claimed`
 
-- refuses the current directory or a parent of it (an empty path is the current directory), a
-  symlink, something that is not a directory, and a path it cannot create;
+- refuses the current directory or a parent of it (an empty path is the current directory), an
+  unexpanded ``~``, a symlink, something that is not a directory, and a path it cannot create;
 - creates the directory if needed and takes an OS-level lock on it (``fcntl.flock`` on the
   directory itself, released by the kernel when the process ends, so no lock file is left and a
   killed run never leaves a stale lock); a second run into the same directory fails at once;
 - refuses a directory holding anything hstrain did not write, or a run of another command;
-  an earlier run of the same command is replaced only with ``--force``, which removes only
-  hstrain's own files: a directory that also holds files of the user is refused, never emptied.
+  an earlier run of the same command is replaced only with ``--force``, which removes only the
+  files the run's manifest lists and the report hstrain wrote (report.md and report.html by
+  their title, ``figures/`` by its record of names and hashes): a directory that also holds
+  files of the user is refused, never emptied.
 
 :func:`staged_run` (simulate, compare) writes into a hidden staging directory beside ``--out``
-and renames it over the (then empty) ``--out`` in one ``rename``; staging directories left by
-a killed run are removed by the next run into the same ``--out``. Tune directories are filled in
-place (they are checkpoints) under the same lock.
+and renames it over the (then empty) ``--out`` in one ``rename``; staging directories (and the
+part files of atomic writes) carry a mark (atomic.py), by which the next run into the same
+``--out`` recognises and removes what a killed run left. Tune and sweep directories are filled
+in place (they are checkpoints) under the same lock; :func:`locked` locks a directory that
+``hstrain report`` adds its files to.
 """
 
 from __future__ import annotations
 
 import contextlib
 import fcntl
+import hashlib
 import json
 import os
 import shutil
-import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Collection, Iterator
 from pathlib import Path
 
+from hstrain_cli.atomic import STAGING_MARK, current_umask, is_staging, staging_dir
 from hstrain_cli.errors import HstrainError
 
 __all__ = [
+    "FIGURES_RECORD",
     "OWN_FILES",
+    "REPORT_TITLE",
     "claimed",
+    "figure_record",
+    "locked",
+    "read_json",
     "recorded_command",
-    "remove_own_files",
+    "remove_run",
+    "reserved",
+    "sha256_of",
     "staged_run",
     "write_error",
 ]
 
 REPORT_FILES = ("report.md", "report.html", "figures")
-"""What ``hstrain report`` adds to a run directory."""
+"""What ``hstrain report`` adds to a directory; hstrain's own by their content (REPORT_TITLE,
+FIGURES_RECORD), not by their names."""
+REPORT_TITLE = "hstrain report"
+"""The start of every report's title: a report.md/report.html without it is not hstrain's."""
+FIGURES_RECORD = ".hstrain-figures.json"
+"""In ``figures/``: the name and sha256 of every PNG ``hstrain report`` wrote there."""
 OWN_FILES = {
-    "simulate": ("manifest.json", "timeseries.csv", "table4.csv", "run.rrd", *REPORT_FILES),
+    "simulate": ("manifest.json", "timeseries.csv", "table4.csv", "run.rrd"),
     "tune": (
         "manifest.json",
         "history.csv",
@@ -52,47 +69,133 @@ OWN_FILES = {
         "validation.csv",
         "tune.rrd",
         "swarm.npz",
-        *REPORT_FILES,
     ),
+    "sweep": ("manifest.json", "results.csv", "summary.csv", "paired.csv", "cells"),
 }
 OWN_FILES["compare"] = OWN_FILES["simulate"]
-OWN_FILES["sweep"] = (
-    "manifest.json",
-    "results.csv",
-    "summary.csv",
-    "paired.csv",
-    "cells",
-    *REPORT_FILES,
-)
-"""The files each command writes into its directory; ``--force`` removes only these."""
-STAGING_MARK = ".hstrain-staging"
-"""File inside a staging directory that marks it as hstrain's own."""
+"""The files each command may write into its directory (beside REPORT_FILES); what a run wrote
+is listed in its manifest (``files``), and ``--force`` removes only those."""
+STAGING_PREFIX = ".{name}.hstrain-"
+"""Staging directories of a run beside its --out (marked, atomic.STAGING_MARK)."""
+
+
+def read_json(file: Path) -> dict | None:
+    """A JSON object from ``file``, or None if it is missing or not one."""
+    try:
+        data = json.loads(file.read_text(encoding="utf-8"))
+    except (OSError, ValueError, UnicodeDecodeError):
+        return None
+    return data if isinstance(data, dict) else None
 
 
 def recorded_command(directory: Path) -> str | None:
     """The command the manifest in ``directory`` records, or None if there is none."""
-    try:
-        return str(json.loads((directory / "manifest.json").read_text())["command"])
-    except (OSError, ValueError, KeyError, TypeError, UnicodeDecodeError):
-        return None
+    data = read_json(directory / "manifest.json")
+    command = None if data is None else data.get("command")
+    return command if isinstance(command, str) else None
 
 
-def check_path(out: Path) -> Path:
+def sha256_of(file: Path) -> str:
+    """The SHA-256 of a file's bytes."""
+    return hashlib.sha256(file.read_bytes()).hexdigest()
+
+
+def is_report_page(file: Path) -> bool:
+    """Whether ``file`` is a report.md or report.html that ``hstrain report`` wrote."""
+    if file.is_symlink() or not file.is_file():
+        return False
+    with file.open(encoding="utf-8", errors="replace") as fh:
+        return REPORT_TITLE in fh.read(4000)
+
+
+def figure_record(directory: Path) -> dict[str, str | None]:
+    """Name -> sha256 of the figures ``hstrain report`` wrote into ``directory/figures``
+    (plain ``*.png`` names only).
+
+    Without a record (a report of an earlier hstrain), the PNGs that hstrain's report.md shows
+    count as its own (sha256 None: not known)."""
+    figures = directory / "figures"
+    data = read_json(figures / FIGURES_RECORD)
+    if data is not None:
+        files = data.get("files")
+        listed = files.items() if isinstance(files, dict) else ()
+        return {
+            name: digest
+            for name, digest in listed
+            if Path(name).name == name and name.endswith(".png") and isinstance(digest, str)
+        }
+    page = directory / "report.md"
+    if not (figures.is_dir() and is_report_page(page)):
+        return {}
+    text = page.read_text(encoding="utf-8", errors="replace")
+    return {p.name: None for p in figures.glob("*.png") if f"figures/{p.name}" in text}
+
+
+def own_figures(directory: Path) -> list[Path]:
+    """The files in ``directory/figures`` that ``hstrain report`` wrote and nobody changed."""
+    figures = directory / "figures"
+    own = []
+    for name, digest in figure_record(directory).items():
+        file = figures / name
+        if file.is_file() and not file.is_symlink() and digest in (None, sha256_of(file)):
+            own.append(file)
+    return own
+
+
+def foreign_report_files(directory: Path) -> list[str]:
+    """Entries named like the report's that ``hstrain report`` did not write (or that were
+    changed since), e.g. a report.md of the user's or ``figures/notes.txt``."""
+    foreign = [
+        name
+        for name in ("report.md", "report.html")
+        if (directory / name).exists() or (directory / name).is_symlink()
+        if not is_report_page(directory / name)
+    ]
+    figures = directory / "figures"
+    if figures.is_symlink() or (figures.exists() and not figures.is_dir()):
+        return [*foreign, "figures"]
+    if figures.is_dir():
+        own = {p.name for p in own_figures(directory)} | {FIGURES_RECORD}
+        foreign += [f"figures/{p.name}" for p in sorted(figures.iterdir()) if p.name not in own]
+    return foreign
+
+
+def remove_report(directory: Path) -> None:
+    """Delete what ``hstrain report`` wrote into ``directory``, and nothing else."""
+    for name in ("report.md", "report.html"):
+        if is_report_page(directory / name):
+            (directory / name).unlink()
+    figures = directory / "figures"
+    for file in own_figures(directory):
+        file.unlink()
+    (figures / FIGURES_RECORD).unlink(missing_ok=True)
+    with contextlib.suppress(OSError):
+        figures.rmdir()  # only if nothing of the user's is left in it
+
+
+def check_path(out: Path, option: str = "--out") -> Path:
     """The absolute target of ``--out``; refuses paths no run may be written to."""
     if str(out) in ("", "."):
         raise HstrainError(
-            f"--out {str(out)!r}: the current directory cannot hold a run; name a new "
+            f"{option} {str(out)!r}: the current directory cannot hold a run; name a new "
             "directory, e.g. --out runs/NAME"
         )
+    if str(out).startswith("~"):
+        raise HstrainError(
+            f"{option} {out}: '~' was not expanded (it was quoted); write the path out, "
+            "e.g. $HOME/runs/NAME"
+        )
     if out.is_symlink():
-        raise HstrainError(f"--out {out}: is a symlink; give the real directory")
+        raise HstrainError(f"{option} {out}: is a symlink; give the real directory")
     target = out.resolve()
     cwd = Path.cwd().resolve()
     if target == cwd or target in cwd.parents:
         where = "the current directory" if target == cwd else "a parent of the current directory"
-        raise HstrainError(f"--out {out}: is {where}; name a new directory, e.g. --out runs/NAME")
+        raise HstrainError(
+            f"{option} {out}: is {where}; name a new directory, e.g. --out runs/NAME"
+        )
     if target.exists() and not target.is_dir():
-        raise HstrainError(f"--out {out}: exists and is not a directory")
+        raise HstrainError(f"{option} {out}: exists and is not a directory")
     return target
 
 
@@ -110,14 +213,7 @@ def create(out: Path, target: Path) -> bool:
         raise HstrainError(f"--out {out}: cannot create it ({exc.strerror})") from None
 
 
-def current_umask() -> int:
-    """The process umask (read by setting and restoring it)."""
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
-def lock(out: Path, target: Path) -> int:
+def lock(label: str, target: Path) -> int:
     """An open descriptor of ``target`` holding an exclusive flock; fails at once if taken."""
     fd = os.open(target, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
     try:
@@ -125,37 +221,59 @@ def lock(out: Path, target: Path) -> int:
     except OSError:
         os.close(fd)
         raise HstrainError(
-            f"--out {out}: another hstrain run is writing there; wait for it or choose another"
+            f"{label}: another hstrain run is writing there; wait for it or choose another"
         ) from None
     return fd
 
 
-def is_leftover(name: str, command: str) -> bool:
-    """A part file (``.NAME.part``, ``checkpoint.npz.part``) or a report's staging directory
-    (``.report-*``) that only a killed run leaves behind."""
-    own = OWN_FILES[command]
-    parts = {f".{n}.part" for n in own} | {f"{n}.part" for n in own}
-    return name in parts or name.startswith(".report-")
+def leftovers(target: Path) -> list[Path]:
+    """Staging directories inside ``target`` (marked: part files of a killed write)."""
+    return [p for p in target.iterdir() if p.name.startswith(".") and is_staging(p)]
 
 
-def is_own(name: str, command: str) -> bool:
-    """Whether ``command`` writes ``name`` (or leaves it when killed)."""
-    return name in OWN_FILES[command] or is_leftover(name, command)
+def run_files(target: Path, own: Collection[str]) -> list[str]:
+    """The files the run in ``target`` wrote: those its manifest lists (``files``) among the
+    names its command writes (``own``); all of ``own`` for a manifest of an earlier hstrain,
+    which lists none."""
+    data = read_json(target / "manifest.json") or {}
+    files = data.get("files")
+    return [str(n) for n in files if str(n) in own] if isinstance(files, list) else list(own)
 
 
-def foreign_files(target: Path, command: str) -> list[str]:
-    """Names in ``target`` that ``command`` did not write."""
-    return sorted(p.name for p in target.iterdir() if not is_own(p.name, command))
+def foreign_files(target: Path, own: Collection[str]) -> list[str]:
+    """Entries of ``target`` that hstrain did not write: not among the run's files, hstrain's
+    report files or marked staging directories."""
+    skip = {p.name for p in leftovers(target)} | set(run_files(target, own))
+    names = sorted(
+        p.name for p in target.iterdir() if p.name not in skip and p.name not in REPORT_FILES
+    )
+    return names + foreign_report_files(target)
 
 
-def check_contents(out: Path, target: Path, command: str, force: bool, resume: bool) -> None:
+def previous_command(target: Path, command: str, own: Collection[str]) -> str | None:
+    """The command whose run ``target`` holds: its manifest's, or, for a folder of runs
+    without one (an earlier hstrain's), ``command`` when every entry is one of its own."""
+    recorded = recorded_command(target)
+    if recorded is not None:
+        return recorded
+    entries = [p for p in target.iterdir() if p.name not in REPORT_FILES]
+    ours = all(p.name in own or is_staging(p) for p in entries)
+    if ours and any(recorded_command(p) is not None for p in entries):
+        return command
+    return None
+
+
+def check_contents(
+    out: Path, target: Path, command: str, own: Collection[str], force: bool, resume: bool
+) -> None:
     """Refuse a directory that holds user files, another command's run, or (without --force)
     an earlier run of ``command``."""
-    if not any(target.iterdir()):
+    stale = leftovers(target)
+    if not [p for p in target.iterdir() if p not in stale]:
         if resume:
             raise HstrainError(f"--resume {out}: the directory is empty; nothing to resume")
         return
-    previous = recorded_command(target)
+    previous = previous_command(target, command, own)
     if previous is None:
         names = ", ".join(sorted(p.name for p in target.iterdir())[:3])
         raise HstrainError(
@@ -163,7 +281,7 @@ def check_contents(out: Path, target: Path, command: str, force: bool, resume: b
         )
     if previous != command:
         raise HstrainError(f"--out {out}: holds a {previous} run; {command} will not replace it")
-    foreign = foreign_files(target, command)
+    foreign = foreign_files(target, own)
     if foreign:
         raise HstrainError(
             f"--out {out}: holds files hstrain did not write ({', '.join(foreign[:3])}) beside "
@@ -176,57 +294,107 @@ def check_contents(out: Path, target: Path, command: str, force: bool, resume: b
         raise HstrainError(f"--out {out}: holds an earlier {command} run{hint}")
 
 
-def remove_own_files(target: Path, command: str, only_leftovers: bool = False) -> None:
-    """Delete the files ``command`` writes (or just its leftovers), and nothing else."""
-    for path in target.iterdir():
-        if not (is_leftover if only_leftovers else is_own)(path.name, command):
-            continue
+def remove_run(target: Path, command: str) -> None:
+    """Delete the files the run of ``command`` in ``target`` wrote and its report, nothing
+    else (``--force``); the manifest goes last."""
+    names = run_files(target, OWN_FILES[command])
+    for name in sorted(names, key=lambda n: n == "manifest.json"):
+        path = target / name
         if path.is_dir() and not path.is_symlink():
             shutil.rmtree(path)
-        else:
+        elif path.exists() or path.is_symlink():
             path.unlink()
+    remove_report(target)
 
 
-def staging_dirs(target: Path) -> list[Path]:
-    """Hidden staging directories of ``target`` that hstrain made (they carry STAGING_MARK)."""
-    return [
-        p
-        for p in target.parent.glob(f".{target.name}.hstrain-*")
-        if p.is_dir() and not p.is_symlink() and (p / STAGING_MARK).is_file()
-    ]
+def remove_leftovers(target: Path) -> None:
+    """Staging directories a killed run left, inside ``target`` and beside it."""
+    pattern = STAGING_PREFIX.format(name=target.name) + "*"
+    for stale in [*leftovers(target), *target.parent.glob(pattern)]:
+        if is_staging(stale):
+            shutil.rmtree(stale, ignore_errors=True)
 
 
-def write_error(out: Path, exc: OSError, what: str) -> HstrainError:
-    """One line for a failed write (disk full, permissions) naming the directory."""
+def write_error(
+    out: Path, exc: OSError, what: str, error: type[HstrainError] = HstrainError
+) -> HstrainError:
+    """One line for a failed write (disk full, permissions) naming the directory; ``error``
+    RunError for a run that had started (exit code 1)."""
     reason = exc.strerror or type(exc).__name__
-    return HstrainError(f"--out {out}: cannot write ({reason}); {what}")
+    return error(f"--out {out}: cannot write ({reason}); {what}")
+
+
+RESERVE_BYTES = 1 << 20
+"""Space a run filled in place holds back, to record on a full disk that it failed."""
+
+
+@contextlib.contextmanager
+def reserved(target: Path) -> Iterator[Callable[[], None]]:
+    """Hold RESERVE_BYTES in ``target`` (a marked staging directory, so a killed run's is
+    removed by the next claim) while the block runs; yields ``release()``, which frees it.
+    No room for the reserve is one line: the run has not started."""
+    try:
+        staging = staging_dir(target, ".reserve.hstrain-")
+    except OSError as exc:
+        raise write_error(target, exc, "nothing was started") from None
+
+    def release() -> None:
+        shutil.rmtree(staging, ignore_errors=True)
+
+    try:
+        try:
+            with (staging / "reserve").open("wb") as fh:
+                os.posix_fallocate(fh.fileno(), 0, RESERVE_BYTES)
+        except OSError as exc:
+            raise write_error(target, exc, "nothing was started") from None
+        yield release
+    finally:
+        release()
 
 
 @contextlib.contextmanager
 def claimed(
-    out: Path, command: str, *, force: bool = False, resume: bool = False
+    out: Path,
+    command: str,
+    *,
+    force: bool = False,
+    resume: bool = False,
+    own: Collection[str] | None = None,
 ) -> Iterator[Path]:
     """Check, create and lock ``out`` for ``command``; yields its absolute path.
 
-    On an error (or Ctrl-C) inside the block, a directory this call created is removed again
-    if nothing was left in it.
+    ``own`` are the names ``command`` writes (default ``OWN_FILES[command]``). On an error (or
+    Ctrl-C) inside the block, a directory this call created is removed again if nothing was
+    left in it.
     """
     target = check_path(out)
     if resume and not target.is_dir():
         raise HstrainError(f"--resume {out}: no such directory")
     made = create(out, target)
-    fd = lock(out, target)  # a run that holds the lock owns the directory, even one made here
+    fd = lock(f"--out {out}", target)  # the lock holder owns the directory, even one made here
     try:
-        check_contents(out, target, command, force, resume)
-        remove_own_files(target, command, only_leftovers=True)  # ours, and we hold the lock
-        for stale in staging_dirs(target):
-            shutil.rmtree(stale, ignore_errors=True)
+        names = OWN_FILES[command] if own is None else own
+        check_contents(out, target, command, names, force, resume)
+        remove_leftovers(target)  # ours, and we hold the lock
         yield target
     except BaseException:
         if made:
             with contextlib.suppress(OSError):
                 target.rmdir()
         raise
+    finally:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def locked(directory: Path, label: str) -> Iterator[Path]:
+    """Lock an existing directory that hstrain adds files to (``hstrain report``); yields its
+    absolute path. A second hstrain run into it fails at once, as with :func:`claimed`."""
+    target = directory.resolve()
+    fd = lock(f"{label} {directory}", target)
+    try:
+        remove_leftovers(target)
+        yield target
     finally:
         os.close(fd)
 
@@ -242,15 +410,13 @@ def staged_run(out: Path, command: str, *, force: bool = False) -> Iterator[Path
     """
     with claimed(out, command, force=force) as target:
         try:
-            tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.hstrain-", dir=target.parent))
+            tmp = staging_dir(target.parent, STAGING_PREFIX.format(name=target.name))
         except OSError as exc:
             raise write_error(out, exc, "nothing was written") from None
         try:
-            (tmp / STAGING_MARK).write_text(f"{os.getpid()}\n")
-            os.chmod(tmp, 0o777 & ~current_umask())
             yield tmp
-            (tmp / STAGING_MARK).unlink()
-            remove_own_files(target, command)
+            os.unlink(tmp / STAGING_MARK)
+            remove_run(target, command)
             os.rename(tmp, target)
         except OSError as exc:
             shutil.rmtree(tmp, ignore_errors=True)

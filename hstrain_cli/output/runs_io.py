@@ -12,15 +12,19 @@ import pandas as pd
 
 from hstrain_cli.errors import HstrainError
 from hstrain_cli.experiment.result import MEASUREMENT_COLUMNS, TIMESERIES_COLUMNS
+from hstrain_cli.output.run_dir import recorded_command
 
 __all__ = [
     "PRINTED",
     "Run",
+    "Skipped",
     "Sweep",
     "find_runs",
     "find_sweeps",
     "first_line",
     "load_run",
+    "reported_runs",
+    "run_directories",
     "parameters_label",
     "parameters_name",
     "run_label",
@@ -30,6 +34,8 @@ DEFAULT_PERIOD_MS = 64.0
 PRINTED = "printed"
 SWEEP_COMMAND = "sweep"
 SWEEP_KEYS = ("scenario", "scenario_file", "params_file")
+FOLDERS = ("reproduce",)
+"""Commands whose directory is a folder of runs (its own manifest describes no run)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -135,13 +141,25 @@ def read_manifest(file: Path) -> dict:
     return manifest
 
 
+def ends_a_row(file: Path) -> bool:
+    """Whether ``file``'s last byte ends a line (every CSV hstrain writes does; a file cut
+    while it was written or copied does not)."""
+    with file.open("rb") as fh:
+        if fh.seek(0, 2) == 0:
+            return True
+        fh.seek(-1, 2)
+        return fh.read(1) == b"\n"
+
+
 def read_csv(file: Path, required: Sequence[str]) -> pd.DataFrame | None:
     """Read a CSV with the ``required`` columns, or None if the file does not exist."""
     if not file.is_file():
         return None
     try:
+        if not ends_a_row(file):
+            raise HstrainError(f"{file}: ends in the middle of a row (cut short?)")
         frame = pd.read_csv(file)
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as error:
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, OSError) as error:
         raise HstrainError(f"{file}: cannot read as CSV ({first_line(error)})") from None
     missing = [column for column in required if column not in frame.columns]
     if missing:
@@ -149,17 +167,38 @@ def read_csv(file: Path, required: Sequence[str]) -> pd.DataFrame | None:
     return frame
 
 
+def check_loops(file: Path, labels: Sequence[str], found: Sequence[str]) -> None:
+    """The loops a run's table holds must be the ones its manifest lists."""
+    if labels and list(found) != list(labels):
+        raise HstrainError(
+            f"{file}: holds the loops {', '.join(found) or 'none'}, its manifest "
+            f"{', '.join(labels)} (cut short or edited?)"
+        )
+
+
+def check_timeseries(file: Path, frame: pd.DataFrame, labels: Sequence[str]) -> None:
+    """Every loop of the manifest, each with as many samples as the others."""
+    check_loops(file, labels, [str(label) for label in frame["method"].unique()])
+    if frame.groupby("method").size().nunique() > 1:
+        raise HstrainError(f"{file}: its loops hold different numbers of samples (cut short?)")
+
+
 def load_run(directory: Path) -> Run:
-    """Load the report's files of one run directory."""
+    """Load the report's files of one run directory, checked against its manifest."""
+    manifest = read_manifest(directory / "manifest.json")
+    labels = [str(label) for label in manifest.get("labels") or ()]
     table4 = read_csv(directory / "table4.csv", ["metric"])
+    if table4 is not None:
+        check_loops(directory / "table4.csv", labels, [str(c) for c in table4.columns[1:]])
     tuned = directory / "tuned.toml"
     required = [c for c in TIMESERIES_COLUMNS if c not in MEASUREMENT_COLUMNS]
     timeseries = read_csv(directory / "timeseries.csv", required)
     if timeseries is not None:
         timeseries = timeseries.astype({"method": str})
+        check_timeseries(directory / "timeseries.csv", timeseries, labels)
     return Run(
         directory=directory,
-        manifest=read_manifest(directory / "manifest.json"),
+        manifest=manifest,
         timeseries=timeseries,
         table4=None if table4 is None else table4.astype({"metric": str}).set_index("metric"),
         history=read_csv(directory / "history.csv", ["iteration", "best_fitness"]),
@@ -232,8 +271,13 @@ def is_sweep(directory: Path) -> bool:
     return read_manifest(directory / "manifest.json").get("command") == SWEEP_COMMAND
 
 
+def holds_run(directory: Path) -> bool:
+    """Whether ``directory`` holds a manifest.json of a run (not of a folder of runs)."""
+    return (directory / "manifest.json").is_file() and recorded_command(directory) not in FOLDERS
+
+
 def run_directories(path: Path) -> list[Path]:
-    """``path`` if it holds manifest.json, else its children that do, by name.
+    """``path`` if it holds a run's manifest.json, else its children that do, by name.
 
     Raises
     ------
@@ -244,29 +288,63 @@ def run_directories(path: Path) -> list[Path]:
         raise HstrainError(f"report: {path} does not exist")
     if not path.is_dir():
         raise HstrainError(f"report: {path} is not a directory")
-    if (path / "manifest.json").is_file():
+    if holds_run(path):
         return [path]
-    children = sorted(child for child in path.iterdir() if (child / "manifest.json").is_file())
+    children = sorted(child for child in path.iterdir() if holds_run(child))
     if not children:
         raise HstrainError(f"report: no run directory (one holding manifest.json) in {path}")
     return children
 
 
-def find_runs(path: Path) -> list[Run]:
-    """The run at ``path``, or the runs directly inside it, sorted by directory name; sweep
-    directories are left to :func:`find_sweeps`.
+@dataclass(frozen=True)
+class Skipped:
+    """A run directory of a folder that the report leaves out, and why (one line)."""
+
+    directory: Path
+    reason: str
+
+
+def reported_runs(path: Path) -> tuple[list[Run], list[Sweep], list[Skipped]]:
+    """The runs and sweeps at ``path`` (one run directory, or those directly inside it, sorted
+    by name); in a folder, a run that cannot be read is skipped, not fatal.
 
     Raises
     ------
     HstrainError
-        As :func:`run_directories`.
+        As :func:`run_directories`; for a lone run that cannot be read; when every run of a
+        folder is skipped.
     """
-    return [load_run(d) for d in run_directories(path) if not is_sweep(d)]
+    directories = run_directories(path)
+    runs: list[Run] = []
+    sweeps: list[Sweep] = []
+    skipped: list[Skipped] = []
+    for directory in directories:
+        try:
+            if is_sweep(directory):
+                sweeps.append(load_sweep(directory))
+            else:
+                runs.append(load_run(directory))
+        except HstrainError as error:
+            if directories == [path]:
+                raise
+            skipped.append(Skipped(directory, str(error).removeprefix("report: ")))
+    if not (runs or sweeps):
+        first = skipped[0]
+        raise HstrainError(
+            f"report: no readable run in {path}; {len(skipped)} skipped, the first "
+            f"{first.directory.name}: {first.reason}"
+        )
+    return runs, sweeps, skipped
+
+
+def find_runs(path: Path) -> list[Run]:
+    """The readable runs of :func:`reported_runs` (sweeps left to :func:`find_sweeps`)."""
+    return reported_runs(path)[0]
 
 
 def find_sweeps(path: Path) -> list[Sweep]:
-    """The sweep at ``path``, or the sweeps directly inside it, sorted by directory name."""
-    return [load_sweep(d) for d in run_directories(path) if is_sweep(d)]
+    """The readable sweeps of :func:`reported_runs`."""
+    return reported_runs(path)[1]
 
 
 def parameters_name(params_file: str) -> str:

@@ -122,6 +122,7 @@ def write_run(directory: Path, result, scenario, command: str, argv: list[str]) 
         notes=result.notes,
         warnings=result.warnings,
         diverged=[lab for lab, d in zip(result.labels, result.diverged) if d],
+        files=sorted(path.name for path in files.values()),
     )
     write_json(files["manifest"], data)
     return files

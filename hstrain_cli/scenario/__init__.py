@@ -5,7 +5,7 @@
 """
 
 from hstrain_cli.scenario.document import scenario_document, scenario_to_dict
-from hstrain_cli.scenario.loading import load_scenario, merge_tables, overrides_from
+from hstrain_cli.scenario.loading import load_scenario, merge_tables, overrides_from, unused_params
 from hstrain_cli.scenario.schema import Scenario, SimulationSpec, TuneSpec
 
 __all__ = [
@@ -17,4 +17,5 @@ __all__ = [
     "overrides_from",
     "scenario_document",
     "scenario_to_dict",
+    "unused_params",
 ]

@@ -13,7 +13,7 @@ from hstrain_cli.bundled import file_origin, resolve_file
 from hstrain_cli.errors import ScenarioError
 from hstrain_cli.scenario.schema import Context, Scenario, check_feasible, parse_scenario
 
-__all__ = ["load_scenario", "merge_tables", "overrides_from", "read_toml"]
+__all__ = ["load_scenario", "merge_tables", "overrides_from", "read_toml", "unused_params"]
 
 
 def read_toml(path: Path, what: str) -> dict:
@@ -106,4 +106,25 @@ def load_scenario(
         raw, ctx.from_overrides = merge_tables(raw, overrides)
     scenario = parse_scenario(raw, ctx)
     check_feasible(scenario, ctx)
-    return dataclasses.replace(scenario, **origins)
+    names = {
+        "source": origins["origin"].name,
+        "params_source": ", ".join(origin.name for origin in fragments),
+    }
+    return dataclasses.replace(scenario, **origins, **names)
+
+
+def unused_params(scenario: Scenario, methods: typing.Collection[str]) -> list[str]:
+    """A warning for each ``--params`` file that sets nothing a run of ``methods`` uses: only
+    ``[controllers.NAME]`` tables of other methods (e.g. crh3.tuned with --methods smar)."""
+    lines = []
+    for origin in scenario.params_origins:
+        fragment = read_toml(Path(origin.path), "parameter")
+        tables = fragment.get("controllers")
+        if set(fragment) != {"controllers"} or not isinstance(tables, dict) or not tables:
+            continue
+        if not set(tables) & set(methods):
+            lines.append(
+                f"--params {origin.name} sets only [controllers.{'], ['.join(tables)}], which "
+                f"this run ({', '.join(methods)}) does not use: it changes nothing"
+            )
+    return lines

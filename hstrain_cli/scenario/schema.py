@@ -437,12 +437,30 @@ TOP_KEYS = (
 )
 
 
+NAME_BYTES = 100
+"""The longest ``name`` (UTF-8 bytes): run directories are named COMMAND-NAME-UTCTIME, and a
+directory name has at most 255 bytes."""
+
+
+def check_name(name: str, ctx: Context) -> None:
+    """``name`` must be able to name a directory: not empty, no slash, no control character,
+    at most NAME_BYTES bytes."""
+    if not name or any(c in name for c in "/\\"):
+        ctx.fail("name", f"must be a non-empty name without a slash, got {name!r}")
+    if any(ord(c) < 32 or ord(c) == 127 for c in name):
+        ctx.fail("name", f"must not hold a control character (a newline, a tab), got {name!r}")
+    size = len(name.encode("utf-8"))
+    if size > NAME_BYTES:
+        ctx.fail(
+            "name", f"must be at most {NAME_BYTES} bytes (it names run directories), got {size}"
+        )
+
+
 def parse_scenario(raw: dict, ctx: Context) -> Scenario:
     """Validate a whole scenario table."""
     check_table(raw, TOP_KEYS, ctx, "")
     name = coerce(require(raw, "name", ctx, ""), str, ctx, "name")
-    if not name or any(c in name for c in "/\\"):
-        ctx.fail("name", f"must be a non-empty name without slashes, got {name!r}")
+    check_name(name, ctx)
     seed = coerce(raw.get("seed", 0), int, ctx, "seed")
     check_range(seed >= 0, ctx, "seed", ">= 0", seed)
     network, compensation = parse_network(raw.get("network", {}), ctx)

@@ -34,12 +34,14 @@ def sweep_manifest(
         "argv": list(argv),
         "status": status,
         "executor": executor.name,
-        "scenario_files": list(dict.fromkeys(str(v.scenario_file) for v in plan.variants)),
-        "params_files": list(dict.fromkeys(v.params_file for v in plan.variants if v.params_file)),
+        "scenario_files": list(dict.fromkeys(cell.scenario_file for cell in plan.cells)),
+        "params_files": list(dict.fromkeys(c.params_file for c in plan.cells if c.params_file)),
         "methods": list(plan.methods),
         "seeds": list(plan.seeds),
         "grid": {axis.key: list(axis.values) for axis in plan.grid},
+        "sets": list(plan.sets),
         "timeseries": plan.timeseries,
+        "files": ["manifest.json", *OUTPUT_FILES, "cells"],
         "cells": [
             {
                 "cell_id": cell.cell_id,

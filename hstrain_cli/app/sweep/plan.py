@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import math
 import re
 from collections import Counter
 from collections.abc import Sequence
@@ -17,10 +18,18 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from hstrain_cli.assignments import Assignment, check_distinct, nested, parse_values
+from hstrain_cli.assignments import (
+    Assignment,
+    check_distinct,
+    nested,
+    parse_assignment,
+    parse_values,
+)
 from hstrain_cli.errors import HstrainError, ScenarioError
+from hstrain_cli.experiment.build import check_memory
 from hstrain_cli.experiment.runs import parse_methods
 from hstrain_cli.output.tables import package_versions
+from hstrain_cli.reference import nominal_reference
 from hstrain_cli.scenario import Scenario, load_scenario, scenario_to_dict
 
 __all__ = [
@@ -40,12 +49,15 @@ __all__ = [
 VERSION = package_versions()["hstrain"]
 """The hstrain version a cell id and a cell's inputs include."""
 SEED_PART = re.compile(r"(\d+)(?:-(\d+))?")
+MAX_CELLS = 100_000
+"""The most cells a sweep holds: its plan, manifest and tables stay small enough to check and
+write in seconds (larger studies: several sweeps)."""
 GRID_FORM = "KEY.PATH=V1,V2,..., e.g. network.packet_loss=0,0.05"
 
 
-def parse_seeds(text: str) -> tuple[int, ...]:
-    """``1-30``, ``1,2,5-7``: seeds >= 0, ranges inclusive, each seed once."""
-    seeds: list[int] = []
+def seed_ranges(text: str) -> list[range]:
+    """``1-30``, ``1,2,5-7`` as ranges (inclusive bounds in the text), not yet expanded."""
+    ranges = []
     for part in (p.strip() for p in text.split(",")):
         match = SEED_PART.fullmatch(part)
         if match is None:
@@ -55,7 +67,21 @@ def parse_seeds(text: str) -> tuple[int, ...]:
         lo, hi = int(match[1]), int(match[2] or match[1])
         if hi < lo:
             raise HstrainError(f"--seeds: the range {part} runs backwards; write {hi}-{lo}")
-        seeds.extend(range(lo, hi + 1))
+        ranges.append(range(lo, hi + 1))
+    return ranges
+
+
+def parse_seeds(text: str, most: int = MAX_CELLS) -> tuple[int, ...]:
+    """``1-30``, ``1,2,5-7``: seeds >= 0, ranges inclusive, each seed once; at most ``most``
+    (counted before any is listed)."""
+    ranges = seed_ranges(text)
+    count = sum(len(r) for r in ranges)
+    if count > most:
+        raise HstrainError(
+            f"--seeds {text}: {count} seeds; this sweep holds at most {most} ({MAX_CELLS} "
+            "cells); split it into sweeps of fewer seeds, each with its own --out"
+        )
+    seeds = [seed for r in ranges for seed in r]
     counts = Counter(seeds)
     repeated = next((s for s in seeds if counts[s] > 1), None)
     if repeated is not None:
@@ -98,11 +124,6 @@ def parse_grid(texts: Sequence[str]) -> tuple[GridAxis, ...]:
     return tuple(GridAxis(axis.key, axis.value) for axis in axes)
 
 
-def overrides_for(point: Sequence[tuple[str, Any]]) -> dict:
-    """The nested table of a grid point, e.g. {"network": {"packet_loss": 0.1}}."""
-    return nested((Assignment(tuple(k.split(".")), v) for k, v in point), "--grid")
-
-
 def point_text(point: Sequence[tuple[str, Any]]) -> str:
     """``key=value key=value`` for messages."""
     return " ".join(f"{k}={toml_text(v)}" for k, v in point)
@@ -119,17 +140,16 @@ class Variant:
 
     scenario_file: Path
     params_files: tuple[Path, ...] = ()
-
-    @property
-    def params_file(self) -> str:
-        """The parameter set as given (files joined with ``,``; ``""``: printed parameters)."""
-        return PARAMS_JOIN.join(str(p) for p in self.params_files)
+    sets: tuple[Assignment, ...] = ()
+    """``--set`` (and ``--duration``) over every cell."""
 
     def load(self, point: Sequence[tuple[str, Any]] = ()) -> Scenario:
         """The resolved scenario at a grid point: the parameter files merged in order (as
-        ``compare --params`` does), then the grid point over them."""
+        ``compare --params`` does), then ``--set``, then the grid point over them."""
         params = list(self.params_files) or None
-        return load_scenario(self.scenario_file, params, overrides_for(point) or None)
+        given = [*self.sets, *(Assignment(tuple(k.split(".")), v) for k, v in point)]
+        name = "" if point else "--set"  # a point's errors are the grid's (load_point)
+        return load_scenario(self.scenario_file, params, nested(given, "--set") or None, name)
 
 
 def parse_params(values: Sequence[Path | str]) -> tuple[tuple[Path, ...], ...]:
@@ -209,6 +229,8 @@ class SweepPlan:
     grid: tuple[GridAxis, ...]
     timeseries: bool
     cells: tuple[CellSpec, ...]
+    sets: tuple[str, ...] = ()
+    """``--set`` (and ``--duration``) as given."""
 
     @property
     def grid_keys(self) -> list[str]:
@@ -225,15 +247,21 @@ def prepare_sweep(
     seeds: str,
     grid: Sequence[str] = (),
     timeseries: bool = False,
+    sets: Sequence[str] = (),
 ) -> SweepPlan:
-    """Parse and check everything, before any cell runs: every grid point of every scenario
-    (and parameter file) is loaded and validated."""
+    """Parse and check everything, before any cell runs: the number of cells, then every grid
+    point of every scenario (and parameter file) loaded and validated, and its memory."""
     if not scenarios:
         raise HstrainError("sweep: give at least one --scenario")
     names = parse_methods(methods)
-    seed_list = parse_seeds(seeds)
     axes = parse_grid(grid)
-    variants = tuple(Variant(Path(s), p) for s in scenarios for p in (parse_params(params) or [()]))
+    given = parse_sets(sets, axes)
+    variants = tuple(
+        Variant(Path(s), p, given) for s in scenarios for p in (parse_params(params) or [()])
+    )
+    n_points = math.prod(len(a.values) for a in axes)
+    seed_list = parse_seeds(seeds, MAX_CELLS // (len(variants) * n_points) or 1)
+    check_size(len(variants), n_points, len(seed_list))
     points = [
         tuple(zip([a.key for a in axes], values))
         for values in itertools.product(*(a.values for a in axes))
@@ -242,8 +270,8 @@ def prepare_sweep(
         CellSpec(
             cell_id=cell_id(scenario, seed, names, VERSION),
             scenario=scenario,
-            scenario_file=str(variant.scenario_file),
-            params_file=variant.params_file,
+            scenario_file=scenario.origin.name,
+            params_file=PARAMS_JOIN.join(origin.name for origin in scenario.params_origins),
             point=point,
             seed=seed,
             methods=names,
@@ -251,18 +279,62 @@ def prepare_sweep(
             timeseries=timeseries,
         )
         for variant in variants
-        for point, scenario in resolve_points(variant, points)
+        for point, scenario in resolve_points(variant, points, len(names))
         for seed in seed_list
     ]
     check_distinct_cells(cells)
-    return SweepPlan(variants, names, seed_list, axes, timeseries, tuple(cells))
+    return SweepPlan(variants, names, seed_list, axes, timeseries, tuple(cells), tuple(sets))
 
 
-def resolve_points(variant: Variant, points: Sequence[tuple]) -> list[tuple[tuple, Scenario]]:
+def parse_sets(texts: Sequence[str], axes: Sequence[GridAxis]) -> tuple[Assignment, ...]:
+    """``--set`` over every cell: each key once, none a grid key too."""
+    given = [parse_assignment(text, "--set") for text in texts]
+    check_distinct(given, "--set")
+    for assignment in given:
+        for axis in axes:
+            a, b = sorted((assignment.key, axis.key), key=len)
+            if a == b or b.startswith(a + "."):
+                raise HstrainError(
+                    f"--set {assignment.key} and --grid {axis.key} overlap; give one of them"
+                )
+    return tuple(given)
+
+
+def check_size(variants: int, points: int, seeds: int) -> None:
+    """At most MAX_CELLS cells, checked before any is made."""
+    total = variants * points * seeds
+    if total > MAX_CELLS:
+        raise HstrainError(
+            f"sweep: {variants} scenario/parameter set(s) x {points} grid point(s) x {seeds} "
+            f"seed(s) = {total} cells, more than a sweep holds ({MAX_CELLS}); split it into "
+            "several sweeps, each with its own --out"
+        )
+
+
+def resolve_points(
+    variant: Variant, points: Sequence[tuple], loops: int
+) -> list[tuple[tuple, Scenario]]:
     """(point, scenario) for every grid point; the scenario's own errors come first, as
-    ``compare`` reports them."""
+    ``compare`` reports them; each point's batch of ``loops`` must fit in memory."""
     base = variant.load()
-    return [(point, load_point(variant, point) if point else base) for point in points]
+    resolved = [(point, load_point(variant, point) if point else base) for point in points]
+    for point, scenario in resolved:
+        check_point_memory(scenario, point, loops)
+    return resolved
+
+
+def check_point_memory(scenario: Scenario, point: tuple, loops: int) -> None:
+    """A cell's batch (every method, one seed) must fit in memory (experiment/build.py); an
+    error names the grid point."""
+    horizon_s = scenario.simulation.duration_s
+    if horizon_s is None:
+        sc = scenario
+        horizon_s = nominal_reference(sc.train, sc.line, sc.reference, sc.actuator)[0].duration_s
+    try:
+        check_memory(horizon_s, scenario.network.sampling_period_ms, loops)
+    except HstrainError as exc:
+        where = f"--grid {point_text(point)}: " if point else ""
+        raise HstrainError(f"sweep: {where}{exc}") from None
 
 
 def check_distinct_cells(cells: Sequence[CellSpec]) -> None:

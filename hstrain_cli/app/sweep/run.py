@@ -10,10 +10,10 @@ recomputes the missing and failed ones, and Ctrl-C leaves only complete cells.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import os
 import shutil
-import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,13 +28,16 @@ from hstrain_cli.app.sweep.collect import (
     write_outputs,
 )
 from hstrain_cli.app.sweep.plan import VERSION, CellSpec, SweepPlan, prepare_sweep
-from hstrain_cli.errors import HstrainError
+from hstrain_cli.atomic import STAGING_MARK, is_staging, staging_dir
+from hstrain_cli.errors import HstrainError, RunError
 from hstrain_cli.experiment.executor import Executor, Failure, make_executor
 from hstrain_cli.experiment.metrics import table4
 from hstrain_cli.experiment.runs import compare
-from hstrain_cli.output.console import COUNT, progress_bar
-from hstrain_cli.output.run_dir import claimed, recorded_command
+from hstrain_cli.interrupts import plain_interrupts, sigint_ignored
+from hstrain_cli.output.console import COUNT, progress_bar, warn
+from hstrain_cli.output.run_dir import claimed, recorded_command, reserved, write_error
 from hstrain_cli.output.tables import manifest, package_versions, write_json
+from hstrain_cli.scenario import unused_params
 
 __all__ = ["CellOutput", "SweepOutcome", "run_cell", "run_sweep", "sweep"]
 
@@ -103,14 +106,15 @@ def cell_manifest(spec: CellSpec, outcome: CellOutput | Failure) -> dict:
 
 
 def write_cell(cells: Path, spec: CellSpec, outcome: CellOutput | Failure) -> None:
-    """``cells/<id>/`` written in a temporary directory, then renamed into place."""
-    tmp = Path(tempfile.mkdtemp(prefix=f".{spec.cell_id}.", dir=cells))
+    """``cells/<id>/`` written in a staging directory, then renamed into place."""
+    tmp = staging_dir(cells, f".{spec.cell_id}.hstrain-")
     try:
         if isinstance(outcome, CellOutput):
             outcome.table4.to_csv(tmp / "table4.csv", index=False)
             if outcome.timeseries is not None:
                 outcome.timeseries.to_csv(tmp / "timeseries.csv", index=False)
         write_json(tmp / "manifest.json", cell_manifest(spec, outcome))
+        os.unlink(tmp / STAGING_MARK)
         final = cells / spec.cell_id
         if final.exists():
             shutil.rmtree(final)  # a failed cell, or one without the time series asked for
@@ -151,15 +155,17 @@ class SweepOutcome:
     ran: int
     failed: dict[str, str] = field(default_factory=dict)
     with_divergence: int = 0
+    added: int | None = None
+    """Cells added to the sweep already in the directory (None: there was none)."""
 
 
 def clear_leftovers(out: Path) -> Path:
-    """``out/cells`` ready: temporary cell directories of a killed run and the tables of an
-    earlier sweep (which this one would not describe) removed."""
+    """``out/cells`` ready: staging directories of a killed run and the tables of an earlier
+    sweep (which this one would not describe) removed."""
     cells = out / "cells"
     cells.mkdir(parents=True, exist_ok=True)
     for child in cells.iterdir():
-        if child.name.startswith(".") and child.is_dir():
+        if is_staging(child):
             shutil.rmtree(child, ignore_errors=True)
     for name in OUTPUT_FILES:
         (out / name).unlink(missing_ok=True)
@@ -196,19 +202,18 @@ def run_sweep(
     if on_progress is not None:
         on_progress(reused, failed=0)
     try:
-        with contextlib.closing(executor.as_completed(run_cell, todo, capture=True)) as outcomes:
-            for n, (index, outcome) in enumerate(outcomes, start=1):
-                cell = todo[index]
-                write_cell(cells, cell, outcome)
-                statuses[cell.cell_id] = "failed" if isinstance(outcome, Failure) else "ok"
-                if isinstance(outcome, Failure):
-                    failed[cell.cell_id] = outcome.reason
-                if on_progress is not None:
-                    on_progress(reused + n, failed=len(failed))
+        with plain_interrupts():
+            run_cells(cells, todo, executor, statuses, failed, reused, on_progress)
+            if on_progress is not None:
+                on_progress(total, failed=len(failed), description="sweep: writing the tables")
+            files = write_outputs(plan, out, statuses)
     except KeyboardInterrupt:
-        write_manifest("interrupted")
+        with sigint_ignored():  # a second Ctrl-C does not cut the record short
+            write_manifest("interrupted")
         raise
-    files = write_outputs(plan, out, statuses)
+    except RunError:  # the executor lost its workers (a Dask scheduler gone)
+        write_manifest("failed")
+        raise
     write_manifest("complete" if not failed else "incomplete")
     files["manifest.json"] = manifest_path
     return SweepOutcome(
@@ -221,6 +226,28 @@ def run_sweep(
     )
 
 
+def run_cells(
+    cells: Path,
+    todo: Sequence[CellSpec],
+    executor: Executor,
+    statuses: dict[str, str],
+    failed: dict[str, str],
+    reused: int,
+    on_progress: Progress | None,
+) -> None:
+    """Run ``todo`` on ``executor``, writing each cell as it finishes; ``statuses`` and
+    ``failed`` (cell id -> reason) are filled in as they come."""
+    with contextlib.closing(executor.as_completed(run_cell, todo, capture=True)) as outcomes:
+        for n, (index, outcome) in enumerate(outcomes, start=1):
+            cell = todo[index]
+            write_cell(cells, cell, outcome)
+            statuses[cell.cell_id] = "failed" if isinstance(outcome, Failure) else "ok"
+            if isinstance(outcome, Failure):
+                failed[cell.cell_id] = outcome.reason
+            if on_progress is not None:
+                on_progress(reused + n, failed=len(failed))
+
+
 def sweep(
     out: Path,
     scenarios: Sequence[Path],
@@ -229,26 +256,66 @@ def sweep(
     methods: str = "all",
     seeds: str,
     grid: Sequence[str] = (),
+    sets: Sequence[str] = (),
     timeseries: bool = False,
     workers: int | None = None,
     scheduler: str | None = None,
+    force: bool = False,
     quiet: bool = False,
     argv: Sequence[str] = (),
 ) -> SweepOutcome:
-    """``hstrain sweep``: check, then run every cell on the executor asked for."""
+    """``hstrain sweep``: check, then run every cell on the executor asked for.
+
+    Into a directory holding a sweep, the same sweep resumes and one with more cells extends it
+    (``SweepOutcome.added``); one that leaves some of its cells out (other seeds, grid, methods
+    or scenarios) would rewrite its tables, and is refused without ``force``.
+    """
     plan = prepare_sweep(
-        out, scenarios, params, methods, seeds=seeds, grid=grid, timeseries=timeseries
+        out, scenarios, params, methods, seeds=seeds, grid=grid, timeseries=timeseries, sets=sets
     )
+    for variant in {cell.scenario.params_origins: cell.scenario for cell in plan.cells}.values():
+        for line in unused_params(variant, plan.methods):
+            warn(line)
     again = Path(out).is_dir() and recorded_command(Path(out)) == COMMAND
+    added = check_extends(Path(out), plan, force) if again else None
+    bar = progress_bar(
+        quiet, "sweep", len(plan.cells), counts=COUNT, detail="cells, {task.fields[failed]} failed"
+    )
     with (
-        claimed(out, COMMAND, resume=again),
+        claimed(out, COMMAND, force=force, resume=again) as target,
+        reserved(target) as release,
         make_executor(workers, scheduler) as executor,
-        progress_bar(
-            quiet,
-            "sweep",
-            len(plan.cells),
-            counts=COUNT,
-            detail="cells, {task.fields[failed]} failed",
-        ) as on_progress,
+        bar as on_progress,
     ):
-        return run_sweep(plan, out, executor, argv=argv, on_progress=on_progress)
+        try:
+            outcome = run_sweep(plan, out, executor, argv=argv, on_progress=on_progress)
+        except OSError as exc:
+            release()  # room to record the failure on a full disk
+            raise write_error(out, exc, mark_failed(plan, out, argv, executor), RunError) from None
+    return dataclasses.replace(outcome, added=added)
+
+
+def check_extends(out: Path, plan: SweepPlan, force: bool) -> int:
+    """How many cells this sweep adds to the one in ``out``; refused without ``force`` if it
+    leaves some of that sweep's cells out (its tables would no longer describe them)."""
+    data = json.loads((out / "manifest.json").read_text())
+    before = {cell.get("cell_id") for cell in data.get("cells", []) if isinstance(cell, dict)}
+    now = {cell.cell_id for cell in plan.cells}
+    dropped = before - now
+    if dropped and not force:
+        raise HstrainError(
+            f"--out {out}: holds another sweep ({len(dropped)} of its {len(before)} cells are "
+            "not in this one: other seeds, grid, scenarios or methods); add --force to replace "
+            "its tables (its finished cells are reused), or choose another --out"
+        )
+    return len(now - before)
+
+
+def mark_failed(plan: SweepPlan, out: Path, argv: Sequence[str], executor: Executor) -> str:
+    """Mark the sweep's manifest failed after a failed write; what the one-line error adds."""
+    cells = out / "cells"
+    statuses = {cell.cell_id: cell_status(cells, cell) for cell in plan.cells}
+    done = sum(status == "ok" for status in statuses.values())
+    with contextlib.suppress(OSError):
+        write_json(out / "manifest.json", sweep_manifest(plan, argv, executor, "failed", statuses))
+    return f"{done} finished cells are kept; free space and run the same command again"
