@@ -274,8 +274,10 @@ def sweep(
         out, scenarios, params, methods, seeds=seeds, grid=grid, timeseries=timeseries, sets=sets
     )
     for variant in {cell.scenario.params_origins: cell.scenario for cell in plan.cells}.values():
-        for line in unused_params(variant, plan.methods):
-            warn(line)
+        lines = unused_params(variant, plan.methods)
+        if len(lines) == len(variant.params_origins):  # one file of a set is enough to use it
+            for line in lines:
+                warn(line)
     again = Path(out).is_dir() and recorded_command(Path(out)) == COMMAND
     added = check_extends(Path(out), plan, force) if again else None
     bar = progress_bar(
