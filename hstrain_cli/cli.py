@@ -660,7 +660,7 @@ def reproduce(
     ] = False,
     tune: Annotated[
         bool,
-        typer.Option("--tune", help="Also run the IMPSO and PSO tunes (80 x 80, ~1 min each)."),
+        typer.Option("--tune", help="Also run the IMPSO and PSO tunes (80 x 80, ~1.5 min each)."),
     ] = False,
     quiet: QuietOpt = False,
 ) -> None:

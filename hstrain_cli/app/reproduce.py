@@ -12,7 +12,7 @@
    scenarios (Table 4, Figures 4 and 5; the main run, with its run.rrd, is the multi-mode one with
    the printed parameters) and the compensation study as simulate runs (Figure 3).
 3. ``--tune`` only: IMPSO and plain PSO tunes of impso-nftsm on crh3.toml (80 x 80, Eq. 35;
-   about a minute each on two cores), the IMPSO one then being the tuned parameters.
+   about 1 min 20 s each on two cores), the IMPSO one then being the tuned parameters.
 4. ``report`` over the whole directory.
 
 ``--quick`` (``make demo``) runs a small version: 10 x 5 tunes on a 2-minute horizon, the
