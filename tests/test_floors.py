@@ -19,6 +19,7 @@ FLOORS = (
         "hstrain_cli.jit",
         "hstrain_cli.atomic",
         "hstrain_cli.assignments",
+        "hstrain_cli.interrupts",
     ),
     (
         "hstrain_cli.plant",

@@ -9,6 +9,7 @@ from hstrain_cli.errors import HstrainError
 from hstrain_cli.experiment.build import build_experiment
 from hstrain_cli.experiment.engine import LoopGroup, run_batch
 from hstrain_cli.experiment.result import SimulationResult
+from hstrain_cli.interrupts import plain_interrupts
 from hstrain_cli.scenario import Scenario
 
 __all__ = ["compare", "method_group", "parse_methods", "simulate"]
@@ -62,7 +63,8 @@ def simulate(
 ) -> SimulationResult:
     """One closed loop of ``method`` on the scenario's train, line and network (model.md §12)."""
     group = method_group(scenario, method, compensation)
-    return run_batch(build_experiment(scenario, seed), [group], progress, record_cars=True)
+    with plain_interrupts():  # Ctrl-C inside a compiled kernel: a KeyboardInterrupt
+        return run_batch(build_experiment(scenario, seed), [group], progress, record_cars=True)
 
 
 def compare(
@@ -74,5 +76,6 @@ def compare(
 ) -> SimulationResult:
     """Every method in one batch on one realisation (common random numbers, model.md §12)."""
     groups = [method_group(scenario, m) for m in methods]
-    exp = build_experiment(scenario, seed, len(groups))
-    return run_batch(exp, groups, progress, record_cars=True)
+    with plain_interrupts():
+        exp = build_experiment(scenario, seed, len(groups))
+        return run_batch(exp, groups, progress, record_cars=True)
