@@ -125,7 +125,7 @@ def write_run(directory: Path, result, scenario, command: str, argv: list[str]) 
     }
     result.to_frame().to_csv(files["timeseries"], index=False)
     table4(result, nominal_mass, T_s).to_csv(files["table4"], index=False)
-    log_run(result, files["rrd"], recording_id=f"{scenario.name}-{command}-{result.seed}")
+    log_run(result, scenario, files["rrd"], recording_id=f"{scenario.name}-{command}-{result.seed}")
     data = manifest(
         command,
         argv,
