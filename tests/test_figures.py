@@ -65,18 +65,66 @@ def test_figure4_and_5a_have_a_speed_error_panel(drawn, tmp_path):
     np.testing.assert_allclose(errors["impso-nftsm"], 0.1)
 
 
-def test_figure5c_shows_the_applied_force_over_a_faint_command(drawn, tmp_path):
-    frame = loop_frame()
+def test_figure5c_has_a_panel_per_method_with_the_applied_force_over_a_faint_command(
+    drawn, tmp_path
+):
+    frame = loop_frame(("impso-nftsm", "smar", "nftsm"))
     figures.multimode_figure(frame, "five", tmp_path / "5.png")
-    force = drawn["five"].axes[3]
-    solid = [line for line in force.get_lines() if line.get_alpha() is None]
-    faint = [line for line in force.get_lines() if line.get_alpha() == figures.FAINT_ALPHA]
-    assert len(solid) == len(faint) == 2
-    np.testing.assert_allclose(solid[0].get_ydata(), frame["u_applied_nkn"].iloc[: T_S.size])
-    np.testing.assert_allclose(faint[0].get_ydata(), frame["u_nkn"].iloc[: T_S.size])
-    assert all(line.get_zorder() < solid[0].get_zorder() for line in faint)
-    low, high = force.get_ylim()
-    assert -60.0 < low < -50.0 and 60.0 < high < 70.0  # the applied range, not the command's
+    axes = drawn["five"].axes
+    assert len(axes) == 3 + 3  # (a), (a) error, (b), then one force panel per method
+    n = T_S.size
+    for k, (ax, label) in enumerate(zip(axes[3:], ("impso-nftsm", "smar", "nftsm"))):
+        assert ax.get_title().startswith(f"(c) {label}:")
+        assert ax.get_xlabel() == figures.TIME_LABEL and ax.get_ylabel() == "Force (N/kN)"
+        solid = [line for line in ax.get_lines() if line.get_alpha() is None]
+        faint = [line for line in ax.get_lines() if line.get_alpha() == figures.FAINT_ALPHA]
+        assert len(solid) == len(faint) == 1
+        rows = frame.iloc[k * n : (k + 1) * n]
+        np.testing.assert_allclose(solid[0].get_ydata(), rows["u_applied_nkn"])
+        np.testing.assert_allclose(faint[0].get_ydata(), rows["u_nkn"])
+        assert faint[0].get_zorder() < solid[0].get_zorder()
+        low, high = ax.get_ylim()
+        assert -60.0 < low < -50.0 and 60.0 < high < 70.0  # the applied range, not the command's
+    full = axes[0].get_position().width
+    assert axes[3].get_position().width < 0.6 * full  # two force panels to a row
+    assert axes[5].get_position().width > 0.9 * full  # the odd one out spans its row
+
+
+def test_time_axes_tick_at_whole_minutes(drawn, tmp_path):
+    """The report's time axes match the Rerun viewer's +1m, +2m (docs/recordings.md)."""
+    frame = loop_frame()
+    frame = frame.assign(t_s=frame["t_s"] * 6.0)  # 0 .. 720 s
+    figures.sine_figure(frame, "minutes", tmp_path / "m.png")
+    fig = drawn["minutes"]
+    fig.canvas.draw()
+    for ax in fig.axes:
+        low, high = ax.get_xlim()
+        ticks = [x for x in ax.get_xticks() if low <= x <= high]
+        assert len(ticks) >= 4 and all(x % 60 == 0 for x in ticks), ticks
+        assert ax.get_xlabel() == figures.TIME_LABEL
+
+
+def test_sweep_figures_label_every_axis_and_tell_grid_values_apart(tmp_path, monkeypatch):
+    saved = []
+    monkeypatch.setattr(
+        figures, "finish_statistics_figure", lambda fig, axes, *a: saved.append(axes)
+    )
+    rows = [
+        {"parameters": p, "series": f"impso-nftsm, T_c={tc}", "metric": m, "mean": 1.0 + tc / 64,
+         "ci_low": 0.5, "ci_high": 3.0}
+        for p in ("a", "b") for tc in (64, 128) for m in ("mean_speed_error_kmh",)
+    ]  # fmt: skip
+    summary = pd.DataFrame(rows)
+    ylabels = {"mean_speed_error_kmh": "Mean speed tracking error (km/h)"}
+    figures.ci_figure(
+        summary, "parameters", "series", ["mean_speed_error_kmh"], "t", tmp_path / "c.png", ylabels
+    )
+    (axes,) = saved
+    assert axes[0].get_ylabel() == "Mean speed tracking error (km/h)"
+    lines = [c.lines[0] for c in axes[0].containers]
+    assert len(lines) == 2
+    assert lines[0].get_marker() != lines[1].get_marker()
+    assert lines[0].get_color() != lines[1].get_color()
 
 
 def test_convergence_ticks_are_integers_and_log_ticks_are_labelled(drawn, tmp_path):
@@ -104,3 +152,13 @@ def test_delay_figure_has_a_20_s_window_and_the_error_histogram(drawn, tmp_path)
     counts = [patch.get_height() for patch in histogram.patches]
     assert sum(counts) == T_S.size  # one entry per predicted sample
     assert histogram.get_xlabel().startswith("Prediction error")
+
+
+def test_a_run_directory_figure_shows_speed_and_speed_error(drawn, tmp_path):
+    frame = loop_frame()
+    path = figures.run_figure(frame, "run", tmp_path / "speed.png")
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    speed, error = drawn["run"].axes
+    assert speed.get_ylabel() == figures.SPEED_LABEL
+    assert error.get_ylabel() == figures.SPEED_ERROR_LABEL
+    assert {line.get_label() for line in speed.get_lines()} == {"reference", "impso-nftsm", "smar"}

@@ -308,10 +308,18 @@ def test_table4_numbers_parse_back_to_table4_csv(
     tables = markdown_tables(md.read_text())
     printed = run_table(tables, "Table 4", run) + run_table(tables, "Extra metrics", run)
     expected = pd.read_csv(sweep / run / "table4.csv", index_col="metric")
-    assert [row["metric"] for row in printed] == list(expected.index)
-    for row in printed:
+    in_km = [row for row in printed if not row["metric"].endswith("_m")]
+    assert [row["metric"] for row in in_km] == list(expected.index)
+    for row in in_km:
         for label in expected.columns:
             assert same_at_4g(row[label], expected.at[row["metric"], label]), (row, label)
+    in_m = {row["metric"]: row for row in printed if row["metric"].endswith("_m")}
+    assert list(in_m) == ["max_position_error_m", "min_position_error_m", "mean_position_error_m"]
+    for metric, row in in_m.items():
+        km = metric.removesuffix("_m") + "_km"
+        assert row["quantity"].endswith("(m)")
+        for label in expected.columns:
+            assert same_at_4g(row[label], 1000.0 * expected.at[km, label]), (row, label)
 
 
 def test_paper_table4_beside_multimode_only(reported: tuple[Path, Path, Path]) -> None:
@@ -583,9 +591,9 @@ def test_sweep_summary_numbers_are_summary_csv(monte_carlo: Path) -> None:
                 ].itertuples()
                 match = INTERVAL.fullmatch(printed)
                 assert match, printed
-                for text, value in zip(
-                    match.groups(), (expected.mean, expected.ci_low, expected.ci_high)
-                ):
+                top = 1.0 if row["metric"] in ("diverged", "commands_delivered") else math.inf
+                low, high = max(expected.ci_low, 0.0), min(expected.ci_high, top)  # clipped
+                for text, value in zip(match.groups(), (expected.mean, low, high)):
                     assert same_at_4g(text, value), (heading, row["metric"], method)
 
 
@@ -597,7 +605,10 @@ def test_sweep_paired_numbers_are_paired_csv(monte_carlo: Path) -> None:
     for heading in headings:
         rows = paired[np.isclose(paired["network.packet_loss"], grid_value(heading))]
         ours = rows[rows.method_a == "impso-nftsm"]
-        assert len(tables[heading]) == len(ours) == 3 * len(METRICS)
+        zero = (ours.mean_diff == 0) & (ours.ci_low.fillna(0) == 0) & (ours.ci_high.fillna(0) == 0)
+        assert zero.any()  # diverged and commands_delivered: the same for every loop
+        assert len(tables[heading]) == (~zero).sum() < 3 * len(METRICS)
+        assert not {row["metric"] for row in tables[heading]} & set(ours[zero].metric)
         for row in tables[heading]:
             [expected] = ours[
                 (ours.method_b == row["b"]) & (ours.metric == row["metric"])
@@ -641,3 +652,101 @@ def test_a_report_replaces_its_own_earlier_report(sweep: Path) -> None:
     second_md, _ = write_report(sweep)
     assert second_md == first_md and figures_before
     assert sorted(p.name for p in (sweep / "figures").iterdir()) == figures_before
+
+
+# --- what a reader sees: contents, numbers that never wrap, Table 4 over seeds ------------------
+
+
+def test_contents_link_every_section(reported: tuple[Path, Path, Path]) -> None:
+    _, md, page = reported
+    text = md.read_text()
+    sections = re.findall(r"^## (.+)$", text, flags=re.M)
+    assert sections[0] == "Table 4 beside the paper" and "Figures" in sections
+    links = dict(re.findall(r"^- \[([^\]]+)\]\(#([^)]+)\)$", text, flags=re.M))
+    assert list(links) == [s.replace("`", "") for s in sections]
+    html_page = page.read_text()
+    for anchor in links.values():
+        assert f'id="{anchor}"' in html_page and f'href="#{anchor}"' in html_page
+    assert text.index("- [Table 4 beside the paper]") < text.index("## Table 4 beside the paper")
+
+
+def test_numbers_in_html_tables_never_wrap(reported: tuple[Path, Path, Path]) -> None:
+    _, _, page = reported
+    html_page = page.read_text()
+    assert ".n{white-space:nowrap}" in html_page
+    cells = re.findall(r"<td>(.*?)</td>", html_page)
+    exponents = [c for c in cells if re.search(r"\de-\d", c)]
+    assert exponents  # %.4g prints small values with an exponent, e.g. 2.5e-05
+    for text in cells:
+        outside = re.sub(r'<span class="n">[^<\s]+</span>', "", text)
+        assert "-" not in re.sub(r"<[^>]+>", "", outside), text  # no hyphen a line can break at
+
+
+def paper_sweep(tmp_path: Path, kind: str = "multi-mode", horizon_s=None) -> runs_io.Sweep:
+    """A finished sweep of the four methods whose summary holds known values."""
+    rows = []
+    for k, method in enumerate(METHODS):
+        for j, metric in enumerate(METRICS):
+            mean = (k + 1) * 10.0 ** -(j % 4)
+            low, high = (0.2, 1.3) if metric == "commands_delivered" else (mean / 2, mean * 2)
+            rows.append(
+                {"scenario": "crh3-multimode", "scenario_file": "s.toml", "params_file": "",
+                 "method": method, "metric": metric, "n": 30, "mean": mean, "ci_low": low,
+                 "ci_high": high}
+            )  # fmt: skip
+    summary = pd.DataFrame(rows)
+    scenario = {"reference": {"kind": kind}, "simulation": {"duration_s": horizon_s}}
+    empty = pd.DataFrame()
+    return runs_io.Sweep(
+        tmp_path / "sweep-mm", {"grid": {}}, empty, summary, empty, {"crh3-multimode": scenario}
+    )
+
+
+def test_table4_beside_the_paper_comes_from_the_sweeps_with_intervals(tmp_path: Path) -> None:
+    from hstrain_cli.output.report_document import to_markdown
+    from hstrain_cli.output.report_tables import table4_beside_paper
+
+    sweep = paper_sweep(tmp_path)
+    tables = markdown_tables(to_markdown(table4_beside_paper([], [sweep])))
+    (heading,) = tables
+    assert heading.startswith("Table 4 over seeds — sweep `sweep-mm`")
+    rows = {row["metric"]: row for row in tables[heading]}
+    assert list(rows)[:4] == [*METRICS[:3], "max_position_error_km"]
+    summary = sweep.summary.set_index(["metric", "method"])
+    for metric, scale in (("max_position_error_km", 1.0), ("max_position_error_m", 1000.0)):
+        source = summary.loc[("max_position_error_km", "nftsm")]
+        match = INTERVAL.fullmatch(rows[metric]["nftsm mean [95 % CI] (n = 30)"])
+        values = [scale * source[c] for c in ("mean", "ci_low", "ci_high")]
+        assert all(same_at_4g(text, v) for text, v in zip(match.groups(), values))
+    assert rows["max_speed_error_kmh"]["nftsm (paper)"] == "94.506"
+    assert rows["max_position_error_m"]["smar (paper)"] == "37"  # 0.037 km
+    cut = paper_sweep(tmp_path, horizon_s=60.0)
+    assert table4_beside_paper([], [cut]) == []  # cut short: not the paper's Table 4
+    assert table4_beside_paper([], [paper_sweep(tmp_path, kind="sine")]) == []
+
+
+def test_table4_beside_the_paper_falls_back_to_one_seed(tmp_path: Path) -> None:
+    loop_run(tmp_path / "compare-mm", "compare", "multi-mode", METHODS)
+    md, _ = write_report(tmp_path)
+    tables = markdown_tables(md.read_text())
+    assert run_table(tables, "Table 4, one seed", "compare-mm")
+    assert "one seed (run `hstrain reproduce`" in md.read_text()
+
+
+def test_share_intervals_stay_between_0_and_1() -> None:
+    from hstrain_cli.output.report_tables import bounds, interval
+
+    assert interval(0.98, 0.71, 1.13, bounds("commands_delivered")) == "0.98 [0.71, 1]"
+    assert interval(5e-6, -3e-6, 1.4e-5, bounds("min_speed_error_kmh")) == "5e-06 [0, 1.4e-05]"
+    assert interval(-0.5, -1.4, 0.3, bounds("diverged", difference=True)) == "-0.5 [-1, 0.3]"
+    assert interval(-2.0, -3.0, -1.0, bounds("rms_speed_error_kmh", True)) == "-2 [-3, -1]"
+
+
+def test_merged_parameter_sets_are_named_by_all_their_files() -> None:
+    from hstrain_cli.app.sweep import PARAMS_JOIN
+
+    joined = PARAMS_JOIN.join(["tuned/impso-nftsm.toml", "tuned/nftsm.toml", "tuned/smar.toml"])
+    assert runs_io.parameters_name(joined) == "impso-nftsm.toml + nftsm.toml + smar.toml"
+    assert runs_io.parameters_name("a/x.toml, b/y.toml") == "x.toml + y.toml"  # run manifests
+    assert runs_io.parameters_label("") == "printed parameters"
+    assert report_figures.parameters_stem(joined) == "impso-nftsm-nftsm-smar"

@@ -10,6 +10,7 @@ canvas directly (no pyplot), so nothing here touches global backend state or kee
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,11 +36,19 @@ __all__ = [
     "multimode_figure",
     "render_figure",
     "resistance_figure",
+    "run_figure",
     "sine_figure",
     "spread_figure",
 ]
 
-TIME_LABEL = "Time (s)"
+TIME_LABEL = "Time (s), ticks at whole minutes"
+"""Time axes tick at multiples of 60 s, where the Rerun viewer writes +1m, +2m (recordings.md)."""
+MINUTE_STEPS_S = (60.0, 120.0, 300.0, 600.0, 1200.0)
+MAX_TIME_TICKS = 9
+MARKERS = ("o", "s", "^", "D", "v", "P", "X")
+"""Markers of the series of one method in a statistics figure (one per grid value)."""
+SHADE_RANGE = 0.8
+"""How far the darkest and lightest shades of a method's colour move towards black and white."""
 SPEED_LABEL = "Speed (km/h)"
 SPEED_ERROR_LABEL = "Speed error v_d − v (km/h)"
 SERIES_COLOURS: dict[str, str] = {
@@ -91,6 +100,8 @@ class Panel:
     integer_x: bool = False
     histogram: bool = False
     """Draw each trace's finite ``y`` values as a histogram (``xlabel`` names their unit)."""
+    wide: bool = False
+    """Span the whole row of a grid of several columns."""
 
 
 def trace_colour(label: str, position: int) -> str:
@@ -140,6 +151,16 @@ def fit_to_solid(ax, traces: Sequence[Trace]) -> None:
         ax.set_ylim(low - pad, high + pad)
 
 
+def minute_ticks(ax) -> None:
+    """Ticks at whole minutes on a time axis longer than three minutes (as few as fit)."""
+    from matplotlib.ticker import MultipleLocator
+
+    low, high = ax.get_xlim()
+    steps = [s for s in MINUTE_STEPS_S if (high - low) / s <= MAX_TIME_TICKS]
+    if high - low > 3 * MINUTE_STEPS_S[0] and steps:
+        ax.xaxis.set_major_locator(MultipleLocator(steps[0]))
+
+
 def draw_panel(ax, panel: Panel) -> None:
     """Overlay the traces of ``panel`` on the matplotlib axes ``ax``."""
     from matplotlib.ticker import MaxNLocator
@@ -156,7 +177,20 @@ def draw_panel(ax, panel: Panel) -> None:
         readable_log_axis(ax)
     if panel.integer_x:
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    if panel.xlabel == TIME_LABEL:
+        minute_ticks(ax)
     ax.grid(True, alpha=0.3)
+
+
+def panel_rows(panels: Sequence[Panel], columns: int) -> list[list[Panel]]:
+    """``panels`` in rows: a wide panel alone, the others ``columns`` to a row."""
+    rows: list[list[Panel]] = []
+    for panel in panels:
+        if panel.wide or not rows or rows[-1][0].wide or len(rows[-1]) == columns:
+            rows.append([panel])
+        else:
+            rows[-1].append(panel)
+    return rows
 
 
 def build_figure(
@@ -171,7 +205,8 @@ def build_figure(
     title : str
         Figure title.
     columns : int, default 1
-        Panels per row; ``len(panels)`` must be a multiple of it.
+        Panels per row; a ``wide`` panel fills a row of its own, and the others must fill
+        whole rows.
     share_y : bool, default False
         Give the panels of each row one y axis, so their values compare at a glance.
 
@@ -188,17 +223,24 @@ def build_figure(
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    if not panels or columns < 1 or len(panels) % columns:
+    rows = panel_rows(panels, columns)
+    if not panels or columns < 1 or any(len(r) != columns for r in rows if not r[0].wide):
         raise ValueError(f"{len(panels)} panel(s) do not fill rows of {columns}")
-    rows = len(panels) // columns
     width = 9.0 if columns == 1 else 5.5 * columns
-    fig = Figure(figsize=(width, 1.2 + 3.0 * rows), layout="constrained")
+    fig = Figure(figsize=(width, 1.2 + 3.0 * len(rows)), layout="constrained")
     FigureCanvasAgg(fig)
-    axes = fig.subplots(rows, columns, squeeze=False, sharey="row" if share_y else False)
-    for ax, panel in zip(axes.ravel(), panels, strict=True):
-        draw_panel(ax, panel)
+    grid = fig.add_gridspec(len(rows), columns)
+    axes = []
+    for r, row in enumerate(rows):
+        first = None
+        for c, panel in enumerate(row):
+            cell = grid[r, :] if panel.wide else grid[r, c]
+            ax = fig.add_subplot(cell, sharey=first if share_y else None)
+            first = first or ax
+            draw_panel(ax, panel)
+            axes.append(ax)
     legend = {}
-    for ax in axes.ravel():
+    for ax in axes:
         handles, labels = ax.get_legend_handles_labels()
         legend.update({label: handle for handle, label in zip(handles, labels, strict=True)})
     fig.legend(
@@ -314,29 +356,57 @@ def sine_figure(frame: pd.DataFrame, title: str, path: Path) -> Path:
     return render_figure(panels, title, path)
 
 
-def force_traces(frame: pd.DataFrame) -> tuple[Trace, ...]:
-    """Per method: the applied force u_a (solid) over the computed command u (faint, behind)."""
-    commands = tuple(Trace(t.label, t.x, t.y, style="faint") for t in method_traces(frame, "u_nkn"))
-    return (*commands, *method_traces(frame, "u_applied_nkn"))
+FORCE_COLUMNS = 2
+"""Columns of Figure 5(c)'s panels, one per method."""
+
+
+def wide(panel: Panel) -> Panel:
+    """``panel`` spanning its row."""
+    return dataclasses.replace(panel, wide=True)
+
+
+def force_panels(frame: pd.DataFrame) -> list[Panel]:
+    """Figure 5(c), one panel per method: the applied force u_a (solid) over the computed command
+    u (faint, behind it; the y range is the applied force's). A method with no command is left
+    out; an odd count gets a last panel spanning the row."""
+    commands = {t.label: t for t in method_traces(frame, "u_nkn")}
+    panels = [
+        Panel(
+            f"(c) {applied.label}: applied force u_a (command u faint)",
+            "Force (N/kN)",
+            (Trace(applied.label, commands[applied.label].x, commands[applied.label].y, "faint"),
+             applied),
+        )
+        for applied in method_traces(frame, "u_applied_nkn")
+        if applied.label in commands
+    ]  # fmt: skip
+    if len(panels) % FORCE_COLUMNS:
+        panels[-1] = wide(panels[-1])
+    return panels
 
 
 def multimode_figure(frame: pd.DataFrame, title: str, path: Path) -> Path:
-    """Figure 5 a-c equivalent: speed and speed error, position error and the applied force
-    (with the computed command faint behind it) of every method."""
+    """Figure 5 a-c equivalent: speed and speed error, position error, and per method the
+    applied force with the computed command faint behind it."""
     panels = [
-        speed_panel(frame, "(a) Speed tracking under multiple operating modes"),
-        speed_error_panel(frame, "(a) Speed error under multiple operating modes"),
-        Panel(
-            "(b) Position tracking error under multiple operating modes",
-            "Position error x_d − x (m)",
-            error_traces(frame, "x_ref_m", "x_m"),
+        wide(speed_panel(frame, "(a) Speed tracking under multiple operating modes")),
+        wide(speed_error_panel(frame, "(a) Speed error under multiple operating modes")),
+        wide(
+            Panel(
+                "(b) Position tracking error under multiple operating modes",
+                "Position error x_d − x (m)",
+                error_traces(frame, "x_ref_m", "x_m"),
+            )
         ),
-        Panel(
-            "(c) Applied force u_a (command u faint behind) under multiple operating modes",
-            "Force (N/kN)",
-            force_traces(frame),
-        ),
+        *force_panels(frame),
     ]
+    return render_figure(panels, title, path, columns=FORCE_COLUMNS)
+
+
+def run_figure(frame: pd.DataFrame, title: str, path: Path) -> Path:
+    """``speed.png`` of a run directory: speed of every loop against the reference and the
+    speed error v_d − v (model.md §12)."""
+    panels = [speed_panel(frame, "Speed"), speed_error_panel(frame, "Speed error")]
     return render_figure(panels, title, path)
 
 
@@ -441,6 +511,30 @@ def finish_statistics_figure(fig, axes, categories: Sequence[str], xlabel: str, 
     return path
 
 
+def shade(colour: str, k: int, count: int) -> tuple[float, float, float]:
+    """The ``k``-th of ``count`` shades of ``colour``: from darker (k = 0) to lighter."""
+    from matplotlib.colors import to_rgb
+
+    if count == 1:
+        return to_rgb(colour)
+    share = k / (count - 1) - 0.5  # -0.5 (darker) .. 0.5 (lighter)
+    target = 1.0 if share > 0 else 0.0
+    return tuple(c + abs(share) * SHADE_RANGE * (target - c) for c in to_rgb(colour))
+
+
+def series_styles(names: Sequence[str]) -> dict[str, tuple[tuple[float, float, float], str]]:
+    """Colour and marker of each series ``<method>, <grid values>``: the method's colour in a
+    distinct shade and a distinct marker for each of its grid values."""
+    methods = [str(name).split(", ")[0] for name in names]
+    styles = {}
+    for position, (name, method) in enumerate(zip(names, methods, strict=True)):
+        siblings = [n for n, m in zip(names, methods, strict=True) if m == method]
+        k = siblings.index(name)
+        colour = shade(trace_colour(method, position), k, len(siblings))
+        styles[name] = (colour, MARKERS[k % len(MARKERS)])
+    return styles
+
+
 def ci_figure(
     summary: pd.DataFrame,
     axis: str,
@@ -448,6 +542,7 @@ def ci_figure(
     metrics: Sequence[str],
     title: str,
     path: Path,
+    ylabels: Mapping[str, str] | None = None,
 ) -> Path:
     """Mean and 95 % CI bars of each metric against the categories of ``axis``, one series per
     value of ``series`` (a method, or a method with other grid values), from summary.csv rows.
@@ -458,37 +553,50 @@ def ci_figure(
         Columns ``axis``, ``series``, ``metric``, ``mean``, ``ci_low``, ``ci_high``.
     axis, series : str
         The column along x (its values drawn as categories, in order of appearance) and the
-        column naming each series.
+        column naming each series, ``<method>`` or ``<method>, <grid values>``: the series of
+        one method share its colour in distinct shades, each with its own marker.
     metrics : sequence of str
         One panel per metric.
     title : str
         Figure title.
     path : Path
         Output ``.png``.
+    ylabels : mapping, optional
+        The y-axis label (quantity and unit) of each metric; the metric's name by default.
     """
     categories = list(dict.fromkeys(summary[axis].astype(str)))
     names = list(dict.fromkeys(summary[series]))
     offsets = slot_offsets(len(names))
+    styles = series_styles(names)
     fig, axes = statistics_figure(metrics, title)
     for ax, metric in zip(axes, metrics, strict=False):
         rows = summary[summary["metric"] == metric]
-        for position, (name, offset) in enumerate(zip(names, offsets, strict=True)):
+        for name, offset in zip(names, offsets, strict=True):
             line = rows[rows[series] == name]
             x = np.array([categories.index(str(v)) for v in line[axis]]) + offset
             mean = line["mean"].to_numpy(float)
             low = np.nan_to_num(mean - line["ci_low"].to_numpy(float))
             high = np.nan_to_num(line["ci_high"].to_numpy(float) - mean)
-            colour = trace_colour(str(name).split(",")[0], position)
-            ax.errorbar(x, mean, yerr=[low, high], fmt="o-", capsize=4, color=colour, label=name)
+            colour, marker = styles[name]
+            ax.errorbar(
+                x, mean, yerr=[low, high], fmt=f"{marker}-", capsize=4, color=colour, label=name
+            )
         ax.set_title(metric, fontsize="medium")
+        ax.set_ylabel((ylabels or {}).get(metric, metric))
     return finish_statistics_figure(fig, axes, categories, axis, path)
 
 
 def spread_figure(
-    results: pd.DataFrame, group: str, metrics: Sequence[str], title: str, path: Path
+    results: pd.DataFrame,
+    group: str,
+    metrics: Sequence[str],
+    title: str,
+    path: Path,
+    ylabels: Mapping[str, str] | None = None,
 ) -> Path:
     """Box plots (whiskers 1.5 IQR) with every seed's value on top, per method within each
-    category of ``group``, one panel per metric, from results.csv rows."""
+    category of ``group``, one panel per metric (y label from ``ylabels``, as in
+    :func:`ci_figure`), from results.csv rows."""
     categories = list(dict.fromkeys(results[group].astype(str)))
     names = list(dict.fromkeys(results["method"]))
     offsets = slot_offsets(len(names))
@@ -514,4 +622,5 @@ def spread_figure(
                 ax.plot(x, y, ".", color=colour, markersize=3, label=label)
                 label = None  # one legend entry per method
         ax.set_title(metric, fontsize="medium")
+        ax.set_ylabel((ylabels or {}).get(metric, metric))
     return finish_statistics_figure(fig, axes, categories, group, path)

@@ -27,12 +27,19 @@ from hstrain_cli.output.report_document import (
     Heading,
     Image,
     Paragraph,
+    contents,
     plain,
     to_html,
     to_markdown,
 )
 from hstrain_cli.output.report_figures import FigureJob, figure_jobs, sweep_jobs
-from hstrain_cli.output.report_tables import runs_table, sweep_blocks, table4_blocks, tune_blocks
+from hstrain_cli.output.report_tables import (
+    runs_table,
+    sweep_blocks,
+    table4_beside_paper,
+    table4_blocks,
+    tune_blocks,
+)
 from hstrain_cli.output.runs_io import Run, Sweep, find_runs, find_sweeps, first_line
 
 __all__ = ["report_blocks", "write_report"]
@@ -50,40 +57,39 @@ def report_blocks(
     sweeps: Sequence[Sweep] = (),
     sweep_figures: Sequence[FigureJob] = (),
 ) -> list[Block]:
-    """The whole report as blocks; ``jobs`` and ``sweep_figures`` are the figures drawn under
-    ``figures/`` (of the runs and of the sweeps)."""
+    """The whole report as blocks: a table of contents, Table 4 beside the paper, the runs and
+    their figures, the sweeps, each run's Table 4 and the tunes; ``jobs`` and ``sweep_figures``
+    are the figures drawn under ``figures/`` (of the runs and of the sweeps)."""
     manifests = [item.manifest for item in (*runs, *sweeps)]
     versions = sorted({str(m.get("hstrain_version", "?")) for m in manifests})
-    blocks: list[Block] = [
-        Heading(1, report_title(path)),
-        Paragraph(
-            f"{len(runs)} run(s) and {len(sweeps)} sweep(s) under `{path}`, hstrain "
-            f"{', '.join(versions)}. Reproduces Kong & Zhang, Symmetry 2020, 12, 205, section "
-            "6. Our numbers are printed with four significant digits (printf `%.4g`), the "
-            "paper's with up to six (`%g`: as printed there, less trailing zeros); — marks a "
-            "value not available."
-        ),
-    ]
+    intro = Paragraph(
+        f"{len(runs)} run(s) and {len(sweeps)} sweep(s) under `{path}`, hstrain "
+        f"{', '.join(versions)}. Reproduces Kong & Zhang, Symmetry 2020, 12, 205, section "
+        "6. Our numbers are printed with four significant digits (printf `%.4g`), the "
+        "paper's with up to six (`%g`: as printed there, less trailing zeros); — marks a "
+        "value not available. Time axes tick at whole minutes, as the Rerun viewer's +1m, +2m."
+    )
+    body = table4_beside_paper(runs, sweeps)
+    if runs:
+        body += [Heading(2, "Runs"), runs_table(runs), Heading(2, "Figures")]
+        if not jobs:
+            body.append(Paragraph("No run holds data for a figure."))
+        body += figure_blocks(jobs)
     if sweeps:
-        blocks += [Heading(2, "Sweeps: statistics over seeds")]
+        body += [Heading(2, "Sweeps: statistics over seeds")]
         for sweep in sweeps:
-            blocks += sweep_blocks(sweep, proposed_method().name)
-        blocks += figure_blocks(sweep_figures)
-    if not runs:
-        return blocks
-    blocks += [Heading(2, "Runs"), runs_table(runs), Heading(2, "Figures")]
-    if not jobs:
-        blocks.append(Paragraph("No run holds data for a figure."))
-    blocks += figure_blocks(jobs)
-    return blocks + run_tables(runs)
+            body += sweep_blocks(sweep, proposed_method().name)
+            body += figure_blocks([job for job in sweep_figures if job.sweep == sweep.name], 4)
+    body += run_tables(runs)
+    return [Heading(1, report_title(path)), intro, contents(body), *body]
 
 
-def figure_blocks(jobs: Sequence[FigureJob]) -> list[Block]:
-    """A heading and the image of each figure job."""
+def figure_blocks(jobs: Sequence[FigureJob], level: int = 3) -> list[Block]:
+    """A heading (of ``level``) and the image of each figure job."""
     blocks: list[Block] = []
     for job in jobs:
         blocks += [
-            Heading(3, job.heading),
+            Heading(level, job.heading),
             Image(f"figures/{job.file}", plain(job.heading), job.caption),
         ]
     return blocks
@@ -94,7 +100,7 @@ def run_tables(runs: Sequence[Run]) -> list[Block]:
     blocks: list[Block] = []
     tables = [block for run in runs if run.table4 is not None for block in table4_blocks(run)]
     if tables:
-        blocks += [Heading(2, "Table 4: tracking error statistics"), *tables]
+        blocks += [Heading(2, "Table 4 and extra metrics of each run"), *tables]
     tuning = [block for run in runs if run.command == "tune" for block in tune_blocks(run)]
     if tuning:
         blocks += [Heading(2, "Table 3 and tuning"), *tuning]

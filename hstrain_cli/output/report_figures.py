@@ -13,11 +13,12 @@ from hstrain_cli.control.registry import proposed_method
 from hstrain_cli.experiment.runs import NO_COMPENSATION
 from hstrain_cli.output import figures
 from hstrain_cli.output.report_document import plain
-from hstrain_cli.output.report_tables import format_number
+from hstrain_cli.output.report_tables import METRIC_NAMES, format_number
 from hstrain_cli.output.runs_io import (
     PRINTED,
     Run,
     Sweep,
+    parameter_files,
     parameters_label,
     parameters_name,
     run_label,
@@ -125,12 +126,14 @@ def convergence_histories(runs: Sequence[Run]) -> dict[str, pd.DataFrame]:
 
 @dataclass(frozen=True)
 class FigureJob:
-    """A figure to draw: where, how (a callable taking the output path) and its caption."""
+    """A figure to draw: where, how (a callable taking the output path), its caption and the
+    sweep it shows (``""``: runs)."""
 
     heading: str
     file: str
     draw: Callable[[Path], Path]
     caption: str
+    sweep: str = ""
 
 
 def distinct_stems(stems: Sequence[str]) -> list[str]:
@@ -147,10 +150,16 @@ def distinct_stems(stems: Sequence[str]) -> list[str]:
     return distinct
 
 
+def parameters_stem(params_file: str) -> str:
+    """A parameter set in a file name: ``printed``, or its files' stems joined."""
+    stems = [Path(f).stem for f in parameter_files(params_file)]
+    return safe_name("+".join(stems) or PRINTED)
+
+
 def compensation_jobs(runs: Sequence[Run]) -> Iterator[FigureJob]:
     """Figure 3 equivalent per parameter set with compensated and uncompensated loops."""
     groups = compensation_groups(runs)
-    stems = distinct_stems([safe_name(Path(params_file).stem or PRINTED) for params_file in groups])
+    stems = distinct_stems([parameters_stem(params_file) for params_file in groups])
     for (params_file, columns), stem in zip(groups.items(), stems, strict=True):
         label = parameters_label(params_file)
         title = f"Delay compensation of impso-nftsm — {label}"
@@ -191,9 +200,10 @@ def multimode_jobs(runs: Sequence[Run]) -> Iterator[FigureJob]:
             lambda path, run=run, title=title: figures.multimode_figure(
                 run.timeseries, title, path
             ),
-            f"(a) speed, (b) position error x_d − x, (c) control command under multiple operating "
-            f"modes (paper Figure 5a–c; 5b there shows position itself), "
-            f"{run_label(run, with_scenario=True)}.",
+            f"(a) speed and speed error, (b) position error x_d − x, (c) per method the force at "
+            f"the actuator u_a with the computed command u faint behind it, under multiple "
+            f"operating modes (paper Figure 5a–c; 5b there shows position itself, 5c the four "
+            f"commands in one panel), {run_label(run, with_scenario=True)}.",
         )
 
 
@@ -308,12 +318,13 @@ def sweep_jobs(sweeps: Sequence[Sweep]) -> Iterator[FigureJob]:
                 f"Sweep `{sweep.name}`: metrics against `{axis}`",
                 f"sweep_{stem}_ci_{safe_name(axis)}.png",
                 lambda path, f=frame, a=axis, t=title, m=metrics: figures.ci_figure(
-                    f, a, "series", m, t, path
+                    f, a, "series", m, t, path, METRIC_NAMES
                 ),
                 f"Mean of each metric over the seeds with its 95 % Student-t interval "
                 f"(`summary.csv` of `{sweep.name}`), per method"
                 + (f" and {', '.join(others)}" if others else "")
                 + f", against `{axis}`.",
+                sweep.name,
             )
         results, axes = with_axes(sweep, sweep.results)
         group = " / ".join(axes)
@@ -322,8 +333,9 @@ def sweep_jobs(sweeps: Sequence[Sweep]) -> Iterator[FigureJob]:
             f"Sweep `{sweep.name}`: spread over seeds",
             f"sweep_{stem}_spread.png",
             lambda path, r=results, g=group, m=metrics, t=f"Spread over seeds — {sweep.name}": (
-                figures.spread_figure(r, g, m, t, path)
+                figures.spread_figure(r, g, m, t, path, METRIC_NAMES)
             ),
             f"Every seed's value (dots) and its box plot (quartiles, whiskers 1.5 IQR) per method "
             f"in each group of cells ({', '.join(axes)}) of `{sweep.name}` (`results.csv`).",
+            sweep.name,
         )

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 
@@ -21,6 +21,7 @@ __all__ = [
     "find_sweeps",
     "first_line",
     "load_run",
+    "parameter_files",
     "parameters_label",
     "parameters_name",
     "run_label",
@@ -183,6 +184,8 @@ class Sweep:
     results, summary, paired : DataFrame
         ``results.csv``, ``summary.csv`` and ``paired.csv``; ``params_file`` is ``""`` for the
         printed parameters.
+    scenarios : dict
+        The resolved scenario of each scenario name, from one cell's manifest.
     """
 
     directory: Path
@@ -190,6 +193,7 @@ class Sweep:
     results: pd.DataFrame
     summary: pd.DataFrame
     paired: pd.DataFrame
+    scenarios: dict = field(default_factory=dict)
 
     @property
     def name(self) -> str:
@@ -224,7 +228,20 @@ def load_sweep(directory: Path) -> Sweep:
                 f"{manifest.get('status', '?')}); run the sweep again to finish it"
             )
         tables[name] = frame.astype({"params_file": object}).fillna({"params_file": ""})
-    return Sweep(directory, manifest, **tables)
+    names = set(tables["summary"]["scenario"].astype(str))
+    return Sweep(directory, manifest, **tables, scenarios=cell_scenarios(directory, names))
+
+
+def cell_scenarios(directory: Path, names: set[str]) -> dict[str, dict]:
+    """The resolved scenario of each of ``names``, read from the first cell manifests that hold
+    them (docs/sweeps.md: every cell records its scenario)."""
+    found: dict[str, dict] = {}
+    for manifest in sorted((directory / "cells").glob("*/manifest.json")):
+        if found.keys() >= names:
+            break
+        scenario = read_manifest(manifest).get("scenario") or {}
+        found.setdefault(str(scenario.get("name", "?")), scenario)
+    return found
 
 
 def is_sweep(directory: Path) -> bool:
@@ -269,9 +286,15 @@ def find_sweeps(path: Path) -> list[Sweep]:
     return [load_sweep(d) for d in run_directories(path) if is_sweep(d)]
 
 
+def parameter_files(params_file: str) -> list[str]:
+    """The files of a parameter set: a run records several ``--params`` files comma-separated
+    (``a.toml, b.toml``), a sweep merges those of one value (``a.toml,b.toml``)."""
+    return [part.strip() for part in params_file.split(",") if part.strip()]
+
+
 def parameters_name(params_file: str) -> str:
-    """A parameter set in the runs table: ``printed``, or the params file's name."""
-    return Path(params_file).name if params_file else PRINTED
+    """A parameter set in tables: ``printed``, or the names of its files joined by ``+``."""
+    return " + ".join(Path(f).name for f in parameter_files(params_file)) or PRINTED
 
 
 def parameters_label(params_file: str) -> str:
