@@ -27,7 +27,7 @@ from hstrain_cli.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO_FILES = sorted(p for p in (ROOT / "scenarios").rglob("*.toml"))
-RUN_FILES = {"manifest.json", "timeseries.csv", "table4.csv", "run.rrd"}
+RUN_FILES = {"manifest.json", "timeseries.csv", "table4.csv", "run.rrd", "speed.png"}
 
 runner = CliRunner()
 

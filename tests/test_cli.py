@@ -27,7 +27,7 @@ SHORT_S = 20.0  # conftest's short_params fragment
 N_SHORT = math.floor(SHORT_S * 1000 / 64) + 1
 COLUMNS = TIMESERIES_COLUMNS
 FOUR = ["impso-nftsm", "nftsm", "rbfnn", "smar"]
-RUN_FILES = {"manifest.json", "timeseries.csv", "table4.csv", "run.rrd"}
+RUN_FILES = {"manifest.json", "timeseries.csv", "table4.csv", "run.rrd", "speed.png"}
 
 runner = CliRunner()
 

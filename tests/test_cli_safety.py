@@ -26,7 +26,7 @@ from hstrain_cli.output.run_dir import claimed
 runner = CliRunner()
 SHORT = ("--duration", "5")
 """A 5 s horizon (79 samples): these tests are about directories and messages, not tracking."""
-RUN_FILES = {"manifest.json", "timeseries.csv", "table4.csv", "run.rrd"}
+RUN_FILES = {"manifest.json", "timeseries.csv", "table4.csv", "run.rrd", "speed.png"}
 ROOT = Path(__file__).resolve().parents[1]
 
 

@@ -42,7 +42,14 @@ __all__ = [
 REPORT_FILES = ("report.md", "report.html", "figures")
 """What ``hstrain report`` adds to a run directory."""
 OWN_FILES = {
-    "simulate": ("manifest.json", "timeseries.csv", "table4.csv", "run.rrd", *REPORT_FILES),
+    "simulate": (
+        "manifest.json",
+        "timeseries.csv",
+        "table4.csv",
+        "run.rrd",
+        "speed.png",
+        *REPORT_FILES,
+    ),
     "tune": (
         "manifest.json",
         "history.csv",

@@ -1,4 +1,5 @@
-"""Run directory contents: manifest.json, timeseries.csv, table4.csv, run.rrd (model.md §12)."""
+"""Run directory contents: manifest.json, timeseries.csv, table4.csv, run.rrd, speed.png
+(model.md §12)."""
 
 from __future__ import annotations
 
@@ -112,8 +113,10 @@ def summary(result, scenario) -> list[dict]:
 
 
 def write_run(directory: Path, result, scenario, command: str, argv: list[str]) -> dict[str, Path]:
-    """manifest.json, timeseries.csv, table4.csv and run.rrd of a simulate/compare run."""
+    """manifest.json, timeseries.csv, table4.csv, run.rrd and speed.png of a simulate/compare
+    run."""
     from hstrain_cli.experiment.metrics import table4
+    from hstrain_cli.output.figures import run_figure
     from hstrain_cli.output.rerun_log import log_run
 
     nominal_mass, T_s = metric_constants(scenario)
@@ -122,8 +125,11 @@ def write_run(directory: Path, result, scenario, command: str, argv: list[str]) 
         "timeseries": directory / "timeseries.csv",
         "table4": directory / "table4.csv",
         "rrd": directory / "run.rrd",
+        "speed": directory / "speed.png",
     }
-    result.to_frame().to_csv(files["timeseries"], index=False)
+    frame = result.to_frame()
+    frame.to_csv(files["timeseries"], index=False)
+    run_figure(frame, f"{command} {scenario.name}, seed {result.seed}", files["speed"])
     table4(result, nominal_mass, T_s).to_csv(files["table4"], index=False)
     log_run(result, scenario, files["rrd"], recording_id=f"{scenario.name}-{command}-{result.seed}")
     data = manifest(
