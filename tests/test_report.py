@@ -715,7 +715,7 @@ def test_table4_beside_the_paper_comes_from_the_sweeps_with_intervals(tmp_path: 
     summary = sweep.summary.set_index(["metric", "method"])
     for metric, scale in (("max_position_error_km", 1.0), ("max_position_error_m", 1000.0)):
         source = summary.loc[("max_position_error_km", "nftsm")]
-        match = INTERVAL.fullmatch(rows[metric]["nftsm mean [95 % CI] (n = 30)"])
+        match = INTERVAL.fullmatch(rows[metric]["nftsm (n = 30)"])
         values = [scale * source[c] for c in ("mean", "ci_low", "ci_high")]
         assert all(same_at_4g(text, v) for text, v in zip(match.groups(), values))
     assert rows["max_speed_error_kmh"]["nftsm (paper)"] == "94.506"

@@ -127,6 +127,17 @@ def corner_range(
     return min(low, (bottom - share * high) / (1.0 - share)), high
 
 
+def widening(
+    traces: Sequence[Trace], span: tuple[float, float], widened: tuple[float, float]
+) -> tuple[bool, float]:
+    """How much room a legend corner costs: first whether it widens the range of data that
+    keeps to one side of zero further across it (a negative speed axis), then the extra height."""
+    low = min(float(t.values.min()) for t in traces)
+    high = max(float(t.values.max()) for t in traces)
+    crosses = (low >= 0 and widened[0] < span[0]) or (high <= 0 and widened[1] > span[1])
+    return crosses, (widened[1] - widened[0]) - (span[1] - span[0])
+
+
 def placement(
     traces: Sequence[Trace], plot_px: tuple[float, float], robust: bool = True
 ) -> Placement:
@@ -140,7 +151,7 @@ def placement(
     if box[1] > MAX_LEGEND_SHARE or box[0] > 1.0:
         return Placement(*span, None, left_out)
     options = [(corner, corner_range(kept, corner, span, box)) for corner in CORNERS]
-    corner, (low, high) = min(options, key=lambda option: option[1][1] - option[1][0])
+    corner, (low, high) = min(options, key=lambda option: widening(kept, span, option[1]))
     if not math.isfinite(low) or not math.isfinite(high):
         return Placement(*span, None, left_out)
     return Placement(low, high, corner, left_out)

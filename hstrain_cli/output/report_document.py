@@ -205,7 +205,8 @@ def html_block(block: Block, root: Path, links: dict[int, str]) -> str:
                 + "</tr>"
                 for row in rows
             )
-            return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+            table = f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+            return f'<div class="wide">{table}</div>'  # a table wider than the page scrolls
         case Image(file, alt, caption):
             return (
                 f'<figure><img src="{data_uri(root / file)}" alt="{html.escape(alt)}">'
@@ -219,12 +220,13 @@ def html_block(block: Block, root: Path, links: dict[int, str]) -> str:
 
 
 HTML_STYLE = (
-    "body{font-family:sans-serif;max-width:60em;margin:2em auto;padding:0 1em;line-height:1.4}"
-    "table{border-collapse:collapse;margin:1em 0}"
+    "body{font-family:sans-serif;max-width:72em;margin:2em auto;padding:0 1em;line-height:1.4}"
+    ".wide{overflow-x:auto}"
+    "table{border-collapse:collapse;margin:1em 0;font-size:.9em}"
     "th,td{border:1px solid #bbb;padding:.25em .6em;text-align:right}"
     "th:first-child,td:first-child{text-align:left}"
     "img{max-width:100%}figcaption{font-style:italic}pre{background:#f4f4f4;padding:.6em}"
-    ".n{white-space:nowrap}.q{min-width:12em}.toc li{margin:.3em 0}"
+    ".n{white-space:nowrap}.q{min-width:9em}.toc li{margin:.3em 0}"
 )
 
 

@@ -159,7 +159,7 @@ def sweep_table4(rows: pd.DataFrame) -> Table:
     n = int(rows["n"].max())
     header = ["metric", "quantity"]
     for method in methods:
-        header += [f"{method} mean [95 % CI] (n = {n})", f"{method} (paper)"]
+        header += [f"{method} (n = {n})", f"{method} (paper)"]
     body = []
     for name, metric, scale in with_metres(PAPER_TABLE4_METRICS):
         row = [name, METRIC_NAMES.get(name, name)]
@@ -194,7 +194,7 @@ def table4_beside_paper(runs: Sequence[Run], sweeps: Sequence[Sweep]) -> list[Bl
                 Heading(3, f"Table 4 over seeds — sweep `{sweep.name}`, {group_label(sweep, key)}"),
                 sweep_table4(rows),
             ]
-    source = "the mean over the seeds of a sweep with its 95 % Student-t interval"
+    source = "mean [95 % Student-t interval] over the n seeds of a sweep"
     if not tables:
         tables = single_seed_table4(runs)
         source = "one seed (run `hstrain reproduce` for sweeps over seeds with intervals)"
