@@ -32,7 +32,7 @@ lint: setup
 reproduce: setup
 	$(VENV)/bin/hstrain reproduce runs/reproduce $(REPRODUCE_ARGS)
 
-# Developers only (not CI): needs Debian's chromium, xvfb and imagemagick (docs/recordings.md).
+# Developers only (not CI): needs Debian's chromium and xvfb (docs/recordings.md).
 screenshots: setup
 	$(PY) tools/screenshots.py
 
