@@ -42,7 +42,6 @@ __all__ = ["log_run", "log_tune", "run_blueprint", "tune_blueprint"]
 
 RUN_TIMELINE = "sim_time"
 TUNE_TIMELINE = "iteration"
-REFERENCE_COLOUR = (200, 200, 200)
 TUNE_COLOURS = (
     (31, 119, 180),
     (214, 39, 40),
@@ -330,7 +329,8 @@ class TuneSeries:
 
 def tune_series(history: pd.DataFrame, swarm: SwarmTrace) -> list[TuneSeries]:
     """Every particle's fitness, the best so far, the best particle's coordinates, the strategy
-    probabilities (IMPSO only) and the inertia, per iteration of ``swarm``."""
+    probabilities (IMPSO only) and the inertia (absent for DE and CMA-ES), per iteration of
+    ``swarm``; a series without a finite value is left out."""
     n = swarm.fitness.shape[1]
     history = history.set_index("iteration").loc[swarm.iteration]
     best = np.log10(history["best_fitness"].to_numpy(dtype=float))[:, None]
@@ -345,24 +345,25 @@ def tune_series(history: pd.DataFrame, swarm: SwarmTrace) -> list[TuneSeries]:
             TuneSeries(f"best/{name}", 1, swarm.best_unit[:, k : k + 1], [name], [colour])
         )
     probabilities = history[[f"p_s{k}" for k in range(1, 5)]].to_numpy(dtype=float)
-    if np.isfinite(probabilities).any():
-        names = ["S1", "S2", "S3", "S4"]
-        series.append(
-            TuneSeries("strategy/probability", 2, probabilities, names, list(TUNE_COLOURS[:4]))
-        )
+    names = ["S1", "S2", "S3", "S4"]
+    series.append(
+        TuneSeries("strategy/probability", 2, probabilities, names, list(TUNE_COLOURS[:4]))
+    )
     inertia = history["inertia"].to_numpy(dtype=float)[:, None]
     series.append(TuneSeries("inertia/w", 3, inertia, ["w"], [TUNE_COLOURS[0]]))
-    return series
+    return [s for s in series if np.isfinite(s.values).any()]
 
 
 def tune_traces(series: Sequence[TuneSeries], iterations: np.ndarray) -> list[Trace]:
-    """Every column of ``series`` as a trace against the iteration."""
-    return [
-        Trace(iterations.astype(float), s.values[:, k], name)
-        for s in series
-        for k, name in enumerate(s.names)
-        if np.isfinite(s.values[:, k]).any()
-    ]
+    """Every column of ``series`` with a finite value as a trace (of its finite values) against
+    the iteration."""
+    traces = []
+    for s in series:
+        for k, name in enumerate(s.names):
+            finite = np.isfinite(s.values[:, k])
+            if finite.any():
+                traces.append(Trace(iterations[finite].astype(float), s.values[finite, k], name))
+    return traces
 
 
 def tune_style(series: TuneSeries):
