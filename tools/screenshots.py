@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import ctypes
 import functools
 import hashlib
 import http.server
@@ -70,12 +71,16 @@ VIEWER_TIMEOUT_S = 120.0
 CAPTURE_WORKERS = 2
 """Browsers capturing at once, each on its own Xvfb display."""
 VIEWS_TOP_PX, VIEW_TITLE_PX, TIME_PANEL_PX = 64, 28, 30
+POINTER_X_PX, POINTER_Y_PX = 1000, 18
 """Where the views start below the viewer's top bar and tabs, a view's title bar, the
-collapsed time panel beneath the views."""
+collapsed time panel beneath the views; the pointer rests in the empty middle of the top bar."""
+COLOURED_SPREAD = 50
+"""A pixel is coloured when its channels differ by more than this (grey ones do not)."""
 DRAWN_SHARE = 0.0005
 """Share of coloured pixels above which a view shows data (an empty one has none)."""
-COLOUR_TOLERANCE, COLOUR_PIXELS = 3, 20
-"""A series' colour is on the screen when this many pixels are within this of it (0-255)."""
+COLOUR_TOLERANCE, COLOUR_PIXELS = 3, 30
+"""A series' colour is in a view when this many pixels are within this of it (0-255): a legend
+marker has about 50."""
 """Longest wait for the viewer to load a recording and stop changing."""
 DRAWING_INPUTS = (
     "hstrain_cli/output/rerun_log.py",
@@ -193,20 +198,30 @@ def wait_http(url: str, timeout_s: float = 30.0) -> None:
 # --- the demo -------------------------------------------------------------------------------------
 
 
+Colour = tuple[int, int, int]
+
+
 @dataclass(frozen=True)
 class Expected:
-    """What a shot shows once loaded: its series' colours and the number of views in its grid."""
+    """What a shot shows once loaded: for each view of its grid, in order, the colours that must
+    be in it (a legend's markers; none where the legend is hidden or not known)."""
 
-    colours: frozenset[tuple[int, int, int]]
-    views: int
+    views: tuple[frozenset[Colour], ...]
 
 
 def tab_expected(result, scenario, tab: str) -> Expected:
-    """The colours of the series in one tab of a run's recording and its number of views."""
-    from hstrain_cli.output.rerun_log import planned_views
+    """The legend colours of each view in one tab of a run's recording."""
+    from hstrain_cli.output.plot_ranges import Trace, nominal_plot_px, placement
+    from hstrain_cli.output.rerun_log import grid_shape, planned_views
 
     views = planned_views(result, scenario)[tab]
-    return Expected(frozenset(e.colour for view in views for e in view.entities), len(views))
+    plot_px = nominal_plot_px(*grid_shape(len(views)))
+    colours = []
+    for view in views:
+        traces = [Trace(e.t_s, e.values, e.name) for e in view.entities]
+        legend = bool(traces) and placement(traces, plot_px).corner is not None
+        colours.append(frozenset(e.colour for e in view.entities) if legend else frozenset())
+    return Expected(tuple(colours))
 
 
 def compare_runs(report: Path, recordings: Path) -> dict[str, Expected]:
@@ -260,7 +275,7 @@ def sweep_and_tune(report: Path) -> None:
     sweep_dir = report / "sweep-multimode-tuned"
     if not (sweep_dir / "summary.csv").exists():
         scenario, params = bundled_file("crh3.toml"), bundled_file(TUNED)
-        sweep(sweep_dir, [scenario], params=[params], seeds=SWEEP_SEEDS, workers=2, quiet=True)
+        sweep(sweep_dir, [scenario], params=[params], seeds=SWEEP_SEEDS, workers=1, quiet=True)
     tune_dir = report / "tune-impso"
     if not (tune_dir / "tune.rrd").exists():
         horizon = report.parent / "tune-horizon.toml"
@@ -312,7 +327,7 @@ def make_demo(work: Path) -> Demo:
     sweep_and_tune(report)
     write_report(report)
     recordings = {shot.image: shot_recording(work, shot) for shot in SHOTS}
-    tune = Expected(frozenset(), len(TUNE_VIEWS))  # colours unknown here; every view drawn
+    tune = Expected((frozenset(),) * len(TUNE_VIEWS))  # colours unknown here; every view drawn
     expected |= {shot.image: tune for shot in SHOTS if shot.image not in expected}
     return Demo(recordings, expected, report / "report.html")
 
@@ -344,49 +359,73 @@ def loaded(image) -> bool:
     return float(strip.std()) > 0.1
 
 
-def drawn(image, views: int) -> bool:
-    """Whether every one of the ``views`` views of the grid shows data: series are drawn in
-    colour, while an empty view (axes, grid lines, title) is grey."""
+def view_cells(image, count: int) -> list[np.ndarray]:
+    """The plot area of each of ``count`` views of the viewer's grid, as RGB arrays."""
     from hstrain_cli.output.rerun_log import grid_shape
 
-    hsv = np.asarray(image.convert("HSV"), dtype=float)[VIEWS_TOP_PX : HEIGHT - TIME_PANEL_PX]
-    coloured = (hsv[:, :, 1] > 80) & (hsv[:, :, 2] > 60)
-    rows, columns = grid_shape(views)
-    height, width = coloured.shape[0] / rows, coloured.shape[1] / columns
-    cells = [
-        coloured[round(r * height) + VIEW_TITLE_PX : round((r + 1) * height),
-                 round(c * width) : round((c + 1) * width)]
+    pixels = np.asarray(image.convert("RGB"), dtype=int)[VIEWS_TOP_PX : HEIGHT - TIME_PANEL_PX]
+    rows, columns = grid_shape(count)
+    height, width = pixels.shape[0] / rows, pixels.shape[1] / columns
+    return [
+        pixels[round(r * height) + VIEW_TITLE_PX : round((r + 1) * height),
+               round(c * width) : round((c + 1) * width)]
         for r in range(rows)
         for c in range(columns)
-    ][:views]  # fmt: skip
-    return all(float(cell.mean()) > DRAWN_SHARE for cell in cells)
+    ][:count]  # fmt: skip
 
 
-def shows(image, colours: set[tuple[int, int, int]]) -> bool:
-    """Whether every one of ``colours`` (its legend marker, its line) is on the screen: while a
-    recording loads, the viewer draws series it has no style for yet in colours of its own."""
-    pixels = np.asarray(image.convert("RGB"), dtype=int)
+def view_drawn(cell: np.ndarray, colours: frozenset[Colour]) -> bool:
+    """Whether a view shows data (series are drawn in colour, an empty view is grey) and every
+    one of ``colours``: while a recording loads, the viewer draws series it has no style for
+    yet in colours of its own, and a legend a while after its lines."""
+    spread = cell.max(axis=2) - cell.min(axis=2)
+    if float((spread > COLOURED_SPREAD).mean()) <= DRAWN_SHARE:
+        return False
     return all(
-        int((np.abs(pixels - np.array(colour)).max(axis=2) <= COLOUR_TOLERANCE).sum())
+        int((np.abs(cell - np.array(colour)).max(axis=2) <= COLOUR_TOLERANCE).sum())
         >= COLOUR_PIXELS
         for colour in colours
     )
 
 
 def complete(image, expected: Expected) -> bool:
-    """Whether the viewer shows the recording with data in every view, in the series' own
-    colours."""
-    return loaded(image) and drawn(image, expected.views) and shows(image, expected.colours)
+    """Whether the viewer shows the recording with every view drawn in its series' colours."""
+    cells = view_cells(image, len(expected.views))
+    return loaded(image) and all(map(view_drawn, cells, expected.views))
 
 
-def capture_when_still(xwd: Path, out: Path, timeout_s: float, expected: Expected) -> None:
+def nudge_pointer(display: int) -> None:
+    """Move the pointer of ``display`` a few pixels and back to its spot in the top bar: the
+    viewer repaints on the motion (an idle viewer draws no next frame, and draws a legend late),
+    and no picture shows a pointer or a hover tooltip over the data. Xlib's XWarpPointer,
+    through ctypes (libX11 comes with chromium and xvfb)."""
+    x11 = ctypes.CDLL("libX11.so.6")
+    x11.XOpenDisplay.restype = ctypes.c_void_p
+    x11.XDefaultRootWindow.argtypes = [ctypes.c_void_p]
+    x11.XDefaultRootWindow.restype = ctypes.c_ulong
+    x11.XWarpPointer.argtypes = [ctypes.c_void_p, ctypes.c_ulong, ctypes.c_ulong]
+    x11.XWarpPointer.argtypes += [ctypes.c_int] * 2 + [ctypes.c_uint] * 2 + [ctypes.c_int] * 2
+    x11.XFlush.argtypes = x11.XCloseDisplay.argtypes = [ctypes.c_void_p]
+    dpy = x11.XOpenDisplay(f":{display}".encode())
+    if not dpy:
+        return
+    root = x11.XDefaultRootWindow(dpy)
+    for x in (POINTER_X_PX - 4, POINTER_X_PX):
+        x11.XWarpPointer(dpy, 0, root, 0, 0, 0, 0, x, POINTER_Y_PX)
+        x11.XFlush(dpy)
+        time.sleep(0.05)
+    x11.XCloseDisplay(dpy)
+
+
+def capture_when_still(screen: Screen, out: Path, timeout_s: float, expected: Expected) -> None:
     """Save the screen once the recording shows as ``expected`` and STILL_POLLS captures
-    POLL_S apart agree (or at ``timeout_s``, with a warning)."""
+    POLL_S apart agree (or at ``timeout_s``, with a warning), nudging the pointer before each."""
     deadline = time.monotonic() + timeout_s
     recent: list[bytes | None] = []
     while True:
+        nudge_pointer(screen.display)
         time.sleep(POLL_S)
-        image = frame_buffer(xwd)
+        image = frame_buffer(screen.buffer)
         recent = [*recent, image.tobytes() if complete(image, expected) else None]
         recent = recent[-STILL_POLLS:]
         still = len(recent) == STILL_POLLS and recent[0] is not None and len(set(recent)) == 1
@@ -488,7 +527,7 @@ def capture_viewer(
         started = time.monotonic()
         files.wait_sent(str(recording), VIEWER_TIMEOUT_S)
         left_s = VIEWER_TIMEOUT_S - (time.monotonic() - started)
-        capture_when_still(screen.buffer, out, left_s, expected)
+        capture_when_still(screen, out, left_s, expected)
 
 
 def capture_page(page: Path, out: Path) -> None:
@@ -561,9 +600,11 @@ def capture_shots(work: Path, demo: Demo, raw: Path) -> None:
 
         def capture(k: int) -> None:
             for shot in SHOTS[k::CAPTURE_WORKERS]:
+                started = time.monotonic()
                 recording = demo.recordings[shot.image].relative_to(work)
                 expected = demo.expected[shot.image]
                 capture_viewer(recording, web, files, screens[k], raw / shot.image, expected)
+                print(f"{shot.image}: {time.monotonic() - started:.0f} s", flush=True)
 
         with ThreadPoolExecutor(CAPTURE_WORKERS) as pool:
             list(pool.map(capture, range(CAPTURE_WORKERS)))
