@@ -59,7 +59,14 @@ REPORT_TITLE = "hstrain report"
 FIGURES_RECORD = ".hstrain-figures.json"
 """In ``figures/``: the name and sha256 of every PNG ``hstrain report`` wrote there."""
 OWN_FILES = {
-    "simulate": ("manifest.json", "timeseries.csv", "cars.csv", "table4.csv", "run.rrd"),
+    "simulate": (
+        "manifest.json",
+        "timeseries.csv",
+        "cars.csv",
+        "table4.csv",
+        "run.rrd",
+        "speed.png",
+    ),
     "tune": (
         "manifest.json",
         "history.csv",
