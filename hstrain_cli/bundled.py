@@ -34,7 +34,7 @@ DEFAULT_SCENARIO = "crh3.toml"
 
 @dataclass(frozen=True)
 class Bundled:
-    """One bundled file: its name under ``scenarios/`` (e.g. ``tuned/impso-nftsm.toml``)."""
+    """One bundled file: its name under ``scenarios/`` (e.g. ``tuned/crh3/pid.toml``)."""
 
     name: str
     path: Path

@@ -435,7 +435,7 @@ def tune(
             "--workers",
             min=1,
             metavar="N",
-            help="Processes running each batch: its seeds, or parts of a large batch "
+            help="Threads running each batch: its seeds, or parts of a large batch "
             "(default: cores, when a batch can use them; 1: inline).",
         ),
     ] = None,
@@ -734,7 +734,10 @@ def sweep(
     workers: Annotated[
         int | None,
         typer.Option(
-            "--workers", min=1, metavar="N", help="Local processes (default: cores; 1: inline)."
+            "--workers",
+            min=1,
+            metavar="N",
+            help="Local processes (default: inline below 32 cells, else cores; 1: inline).",
         ),
     ] = None,
     scheduler: Annotated[
@@ -757,7 +760,7 @@ def sweep(
 ) -> None:
     """Monte Carlo over seeds and a parameter grid; Table 4 per cell, summary and paired tests.
 
-    Short form: hstrain sweep --seeds 1-30  (all four methods on the bundled crh3.toml)
+    Short form: hstrain sweep --seeds 1-30  (all five methods on the bundled crh3.toml)
 
     Long form: hstrain sweep --scenario crh3_sine --params crh3.tuned --seeds 1-30
     --grid network.packet_loss=0,0.1 --duration 300 --workers 2 --out runs/sw

@@ -7,6 +7,7 @@ each cell, so v_d is piecewise quadratic and x_d piecewise cubic, evaluated in c
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -196,6 +197,7 @@ def check_reachable(index, phase, v, target_v, margin, actuator, eta, weight_kn)
         )
 
 
+@functools.lru_cache(maxsize=16)
 def tabulate_multimode(
     spec: MultiModeSpec,
     v0_mps: float,
@@ -204,7 +206,11 @@ def tabulate_multimode(
     eta: float,
     weight_kn: float,
 ) -> TabulatedReference:
-    """Integrate the phases with the jerk limit so that a_d is continuous (model.md §11)."""
+    """Integrate the phases with the jerk limit so that a_d is continuous (model.md §11).
+
+    A pure function of its arguments, the same for every seed of a scenario: tabulated once per
+    process (a Python loop of ~0.3 s) and shared, its arrays read-only.
+    """
     dt, j = GRID_DT_S, spec.jerk
     v, a = v0_mps, 0.0
     vs, acc, ph = [v], [a], []
@@ -253,7 +259,10 @@ def tabulate_multimode(
     a_arr = np.asarray(acc)
     dx = dt * 0.5 * (v_arr[1:] + v_arr[:-1]) - dt**2 * (a_arr[1:] - a_arr[:-1]) / 12.0
     x_arr = x0_m + np.concatenate([[0.0], np.cumsum(dx)])
-    return TabulatedReference(dt, x_arr, v_arr, a_arr, np.asarray(ph + [ph[-1] if ph else 0]))
+    table = (x_arr, v_arr, a_arr, np.asarray(ph + [ph[-1] if ph else 0]))
+    for array in table:
+        array.setflags(write=False)
+    return TabulatedReference(dt, *table)
 
 
 def build_reference(

@@ -847,7 +847,7 @@ def test_sweep_takes_duration_set_and_records_bundled_names(tmp_path, monkeypatc
     for manifest in (tmp_path / "sw" / "manifest.json", cell / "manifest.json"):
         assert installed not in manifest.read_text()  # names, not the package's paths
     assert "sets only [controllers.impso-nftsm]" in result.stderr  # crh3.tuned: for nftsm?
-    both = ("--params", "crh3.tuned,tuned/nftsm", "--duration", "5", "-q", "-o", "sw2")
+    both = ("--params", "crh3.tuned,tuned/crh3/nftsm", "--duration", "5", "-q", "-o", "sw2")
     merged = invoke(*args[:-2], *both)  # a set of files that sets nftsm: no warning
     assert merged.exit_code == 0 and merged.stderr == "", merged.output
 

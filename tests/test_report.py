@@ -752,7 +752,9 @@ def test_share_intervals_stay_between_0_and_1() -> None:
 def test_merged_parameter_sets_are_named_by_all_their_files() -> None:
     from hstrain_cli.app.sweep import PARAMS_JOIN
 
-    joined = PARAMS_JOIN.join(["tuned/impso-nftsm.toml", "tuned/nftsm.toml", "tuned/smar.toml"])
+    joined = PARAMS_JOIN.join(
+        ["tuned/crh3/impso-nftsm.toml", "tuned/crh3/nftsm.toml", "tuned/crh3/smar.toml"]
+    )
     assert runs_io.parameters_name(joined) == "impso-nftsm.toml + nftsm.toml + smar.toml"
     assert runs_io.parameters_name("a/x.toml, b/y.toml") == "x.toml + y.toml"  # run manifests
     assert runs_io.parameters_label("") == "printed parameters"

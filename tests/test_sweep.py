@@ -9,6 +9,7 @@ import multiprocessing
 import os
 import shutil
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -28,6 +29,7 @@ from hstrain_cli.experiment.executor import (
     Failure,
     InlineExecutor,
     PoolExecutor,
+    ThreadExecutor,
     make_executor,
 )
 from hstrain_cli.experiment.stats import describe, paired_difference, paired_table, summary_table
@@ -187,11 +189,17 @@ def test_cell_id_is_the_resolved_inputs_and_version(tmp_path) -> None:
 # --- executors ----------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("workers", [1, 2], ids=["inline", "pool"])
-def test_executor_map_keeps_order_reports_each_item_and_captures_failures(workers) -> None:
+@pytest.mark.parametrize(
+    ("workers", "threads", "kind"),
+    [(1, False, InlineExecutor), (2, False, PoolExecutor), (2, True, ThreadExecutor)],
+    ids=["inline", "pool", "threads"],
+)
+def test_executor_map_keeps_order_reports_each_item_and_captures_failures(
+    workers, threads, kind
+) -> None:
     seen = []
-    with make_executor(workers) as executor:
-        assert isinstance(executor, InlineExecutor if workers == 1 else PoolExecutor)
+    with make_executor(workers, threads=threads) as executor:
+        assert type(executor) is kind
         out = executor.map(
             math.sqrt, [4.0, -1.0, 9.0], on_done=lambda i, r: seen.append(i), capture=True
         )
@@ -220,6 +228,24 @@ def test_interrupting_a_pool_ends_its_workers() -> None:
     for child in multiprocessing.active_children():
         child.join(timeout=10)
     assert not [c for c in multiprocessing.active_children() if c.is_alive()]
+
+
+def test_interrupting_threads_cancels_what_is_queued() -> None:
+    def interrupt(index, result):
+        raise KeyboardInterrupt
+
+    release, started = threading.Event(), []
+
+    def hold(item: int) -> int:
+        started.append(item)
+        if item > 0:
+            release.wait(timeout=60)
+        return item
+
+    with pytest.raises(KeyboardInterrupt), ThreadExecutor(2) as executor:
+        executor.map(hold, [0, 1, 2, 3], on_done=interrupt)
+    release.set()  # let the running items end
+    assert 3 not in started  # items 1 and 2 hold both threads: 3 was still queued, and is dropped
 
 
 def test_without_dask_one_line_says_how_to_install(monkeypatch) -> None:

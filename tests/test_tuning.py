@@ -19,7 +19,7 @@ from hstrain_cli.cli import app
 from hstrain_cli.control.registry import TUNABLE, get_method
 from hstrain_cli.control.space import Dimension, SearchSpace
 from hstrain_cli.errors import ScenarioError
-from hstrain_cli.experiment.executor import InlineExecutor, PoolExecutor
+from hstrain_cli.experiment.executor import InlineExecutor, ThreadExecutor
 from hstrain_cli.experiment.tuning import batch_parts, tuning_problem, validate
 from hstrain_cli.scenario import load_scenario
 
@@ -129,6 +129,15 @@ def test_an_uneven_batch_is_cut_into_nearly_equal_parts():
     assert executor.sizes == [17, 17, 16]
 
 
+def test_threads_give_the_numbers_of_inline():
+    # the kernels release the GIL; each thread runs its own part of the batch on its own arrays
+    sc = scenario(None, tune=SHORT)
+    threaded = tuning_problem(sc, seed=5, swarm=32, seeds=2, executor=ThreadExecutor(2))
+    inline = tuning_problem(sc, seed=5, swarm=32, seeds=2)
+    X = random_particles(inline, 32)
+    assert threaded.per_seed(X).tobytes() == inline.per_seed(X).tobytes()
+
+
 def test_validation_draws_each_held_out_seed_as_a_tune_seed_would_be_drawn():
     # validate runs each seed in its own item (built where it runs): the same numbers as a
     # one-seed problem on that seed
@@ -144,11 +153,11 @@ def test_validation_draws_each_held_out_seed_as_a_tune_seed_would_be_drawn():
     ("swarm", "seeds", "workers", "pool"),
     [(80, 1, 2, True), (80, 1, 1, False), (20, 1, 2, False), (20, 2, 2, True), (80, 1, 3, True)],
 )
-def test_a_tune_starts_a_pool_only_when_its_batches_can_use_it(swarm, seeds, workers, pool):
-    # one seed and a swarm too small to cut (< 2 x MIN_PART): a pool would run one item at a time
+def test_a_tune_starts_threads_only_when_its_batches_can_use_them(swarm, seeds, workers, pool):
+    # one seed and a swarm too small to cut (< 2 x MIN_PART): threads would run one item at a time
     settings = tune_run.TuneSettings(CRH3, None, "impso", swarm, 1, 42, seeds=seeds)
     executor = tune_run.tune_executor(settings, settings.scenario(), workers)
-    assert isinstance(executor, PoolExecutor) == pool
+    assert isinstance(executor, ThreadExecutor) == pool
     assert executor.slots == (workers if pool else 1)
     executor.close()
 

@@ -411,14 +411,14 @@ def run_tune(
 
 
 def tune_executor(settings: TuneSettings, scenario: Scenario, workers: int | None) -> Executor:
-    """A pool of ``workers`` processes (None: one per core) if a batch of the tune can keep more
-    than one busy (several seeds, or a swarm large enough to cut, ``batch_parts``), else inline:
-    a pool that would run one item at a time only costs its start."""
+    """``workers`` threads (None: one per core) if a batch of the tune can keep more than one
+    busy (several seeds, or a swarm large enough to cut, ``batch_parts``), else inline: a tune
+    spends its time in the kernels, which release the GIL (docs/performance.md)."""
     slots = workers or os.cpu_count() or 1
     parts = batch_parts(settings.swarm or scenario.tune.swarm, 1, slots)
     if slots == 1 or (settings.n_seeds(scenario) == 1 and parts == 1):
         return InlineExecutor()
-    return make_executor(slots)
+    return make_executor(slots, threads=True)
 
 
 @dataclass

@@ -124,13 +124,13 @@ def nftsm_step(obs, loops):
     used.
     """
     net = loops.net
-    phi = np.empty(net.weights.shape[1])
+    scratch = np.empty((2, net.weights.shape[1]))
     for b in range(loops.rows.size):
         estimating, compensate = loops.estimating[b], loops.compensate[b]
         v_now = obs.v_mps[b]
         if estimating and loops.learning[b] and obs.sample_dt_s > 0.0:
             target = obs.u_held_nkn[b] - (v_now - obs.prev_v_mps[b]) / (obs.eta * obs.sample_dt_s)
-            learn(net, b, 0.5 * (v_now + obs.prev_v_mps[b]), target, phi)
+            learn(net, b, 0.5 * (v_now + obs.prev_v_mps[b]), target, scratch)
         f_now = nftsm_resistance(net, estimating, b, v_now) if compensate else 0.0
         x, v, x_d, v_d, a_d = front_end(obs, b, compensate, f_now)
         f_hat = nftsm_resistance(net, estimating, b, v)

@@ -54,30 +54,31 @@ def estimate(net, r, v_mps):
 
 
 @kernel(inline="always")
-def learn(net, r, v_mps, target_nkn, phi):
+def learn(net, r, v_mps, target_nkn, scratch):
     """One step of Eq. 5 on network r toward y = target at speed v, in place (model.md §6).
 
     With u_k = (z - c_k) / b_k and phi_k the masked activation, e = y - sum_k w_k phi_k, the
     descent directions are dw = e phi, dc = dw w u / b (and dc u for b); then
     step_w = beta dw + delta step_w, step_c = beta s dc + delta step_c (s: the shape scale),
-    b' = max(b + beta s dc u + delta step_b, floor), step_b = b' - b. ``phi`` is scratch (K,).
+    b' = max(b + beta s dc u + delta step_b, floor), step_b = b' - b. ``scratch`` is (2, K):
+    phi and u of each neuron, computed once.
     """
     z = v_mps * net.z_per_mps
     K = net.weights.shape[1]
+    phi, scaled = scratch[0], scratch[1]
     error = target_nkn
     for k in range(K):
         phi[k] = 0.0
         if net.mask_f[r, k] != 0.0:
-            u = (z - net.centres[r, k]) / net.widths[r, k]
-            phi[k] = math.exp(-0.5 * u * u)
+            scaled[k] = (z - net.centres[r, k]) / net.widths[r, k]
+            phi[k] = math.exp(-0.5 * scaled[k] * scaled[k])
             error -= net.weights[r, k] * phi[k]
     beta, delta = net.learning_rate[r], net.momentum[r]
     beta_shape = beta * net.shape_scale[r]
     for k in range(K):
         if net.mask_f[r, k] == 0.0:  # a masked neuron neither acts nor learns
             continue
-        w, c, b = net.weights[r, k], net.centres[r, k], net.widths[r, k]
-        u = (z - c) / b
+        w, c, b, u = net.weights[r, k], net.centres[r, k], net.widths[r, k], scaled[k]
         descent_w = error * phi[k]
         descent_c = descent_w * w * u / b
         step_w = beta * descent_w + delta * net.step_w[r, k]
@@ -100,10 +101,10 @@ def predict(net, v_mps, out):
 def update(net, v_mps, target_nkn, valid):
     """One step of Eq. 5 on every network whose ``valid`` (B,) is set, at its own speed and
     target (B,); the other networks keep their whole state."""
-    phi = np.empty(net.weights.shape[1])
+    scratch = np.empty((2, net.weights.shape[1]))
     for r in range(v_mps.size):
         if valid[r]:
-            learn(net, r, v_mps[r], target_nkn[r], phi)
+            learn(net, r, v_mps[r], target_nkn[r], scratch)
 
 
 @kernel

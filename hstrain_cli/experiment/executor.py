@@ -5,6 +5,9 @@ their numbers: ``executor.map(fn, items)`` returns ``[fn(item) for item in items
 executor runs it. Three are offered:
 
 - ``InlineExecutor``: in this process, one item after the other (``--workers 1``);
+- ``ThreadExecutor``: ``workers`` threads of this process; the compiled kernels release the GIL,
+  so items that spend their time in a kernel (a tune's parts of a batch) run side by side
+  without a process's start-up;
 - ``PoolExecutor``: a pool of ``workers`` local processes (spawned, so no state is inherited);
 - ``DaskExecutor``: the workers of a running Dask distributed scheduler (``--scheduler ADDRESS``);
   ``dask[distributed]`` is imported only here, and only when such an executor is made.
@@ -19,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import functools
 import logging
 import os
 import signal
@@ -40,6 +44,7 @@ __all__ = [
     "Failure",
     "InlineExecutor",
     "PoolExecutor",
+    "ThreadExecutor",
     "make_executor",
 ]
 
@@ -155,6 +160,46 @@ class InlineExecutor(Executor):
             yield index, outcome_of(lambda item=item: fn(item), capture)
 
 
+def check_workers(workers: int) -> int:
+    """``workers``, or HstrainError when it is below 1."""
+    if workers < 1:
+        raise HstrainError(f"--workers: must be an integer >= 1, got {workers}")
+    return workers
+
+
+class ThreadExecutor(Executor):
+    """``workers`` threads of this process (never more than there are items).
+
+    A kernel cannot be stopped from outside: on Ctrl-C or an error the queued items are
+    cancelled and the running ones end within one kernel call (a part of a run, seconds).
+    """
+
+    name = "threads"
+
+    def __init__(self, workers: int):
+        self.workers = check_workers(workers)
+
+    @property
+    def slots(self) -> int:
+        return self.workers
+
+    def run(self, fn, items, capture):
+        from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+
+        pool = ThreadPoolExecutor(min(self.workers, len(items)), thread_name_prefix="hstrain")
+        pending = {
+            pool.submit(outcome_of, functools.partial(fn, item), capture): i
+            for i, item in enumerate(items)
+        }
+        try:
+            while pending:
+                done, _ = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+                for future in sorted(done, key=pending.get):
+                    yield pending.pop(future), future.result()
+        finally:
+            pool.shutdown(wait=not pending, cancel_futures=True)
+
+
 PR_SET_PDEATHSIG = 1
 """prctl(2): the signal a Linux process gets when its parent dies."""
 
@@ -185,9 +230,7 @@ class PoolExecutor(Executor):
     name = "pool"
 
     def __init__(self, workers: int):
-        if workers < 1:
-            raise HstrainError(f"--workers: must be an integer >= 1, got {workers}")
-        self.workers = workers
+        self.workers = check_workers(workers)
         self.pool = None
 
     @property
@@ -321,11 +364,14 @@ class DaskExecutor(Executor):
             self.client.close()
 
 
-def make_executor(workers: int | None = None, scheduler: str | None = None) -> Executor:
+def make_executor(
+    workers: int | None = None, scheduler: str | None = None, *, threads: bool = False
+) -> Executor:
     """The executor the ``--workers`` / ``--scheduler`` options ask for.
 
-    A Dask cluster has its own workers, so giving both is an error. Without either, a pool with
-    one process per core; ``workers = 1`` runs inline.
+    A Dask cluster has its own workers, so giving both is an error. Without either, one worker
+    per core; ``workers = 1`` runs inline. Workers are ``threads`` of this process (for items
+    that spend their time in the kernels) or spawned processes.
     """
     if scheduler is not None:
         if workers is not None:
@@ -333,4 +379,6 @@ def make_executor(workers: int | None = None, scheduler: str | None = None) -> E
         return DaskExecutor(scheduler)
     if workers is None:
         workers = os.cpu_count() or 1
-    return InlineExecutor() if workers == 1 else PoolExecutor(workers)
+    if workers == 1:
+        return InlineExecutor()
+    return ThreadExecutor(workers) if threads else PoolExecutor(workers)

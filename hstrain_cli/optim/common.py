@@ -20,11 +20,22 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, ClassVar, Literal, Self, get_args, get_origin, get_type_hints
+from typing import (
+    TYPE_CHECKING,
+    Any,
+    ClassVar,
+    Literal,
+    Self,
+    get_args,
+    get_origin,
+    get_type_hints,
+)
 
 import numpy as np
-import pandas as pd
-from scipy.optimize import OptimizeResult
+
+if TYPE_CHECKING:
+    import pandas as pd
+    from scipy.optimize import OptimizeResult
 
 from hstrain_cli.atomic import atomic_write
 
@@ -409,6 +420,8 @@ class Solver(ABC):
     @property
     def history(self) -> pd.DataFrame:
         """One row per iteration, columns HISTORY_COLUMNS (NaN where not applicable)."""
+        import pandas as pd
+
         rows = np.array(self._history).reshape(-1, len(HISTORY_COLUMNS))
         frame = pd.DataFrame(rows, columns=list(HISTORY_COLUMNS))
         return frame.astype({"iteration": int})
@@ -424,6 +437,8 @@ class Solver(ABC):
         RuntimeError
             Before the first step.
         """
+        from scipy.optimize import OptimizeResult
+
         if self._best_x is None:
             raise RuntimeError("no iteration has run yet")
         if self._stopped:

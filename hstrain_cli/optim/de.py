@@ -14,7 +14,6 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from scipy.optimize._differentialevolution import DifferentialEvolutionSolver
 
 from hstrain_cli.optim.common import Solver, check_choices
 
@@ -90,6 +89,8 @@ class DESolver(Solver):
         # Bits start uniform over scipy's integral range (-0.5, 1.5), so half round to each value.
         low = np.where(integral, -0.5, space.lower)
         high = np.where(integral, 1.5, space.upper)
+        from scipy.optimize._differentialevolution import DifferentialEvolutionSolver
+
         self._de = DifferentialEvolutionSolver(
             lambda x: self._evaluate(x.T),
             space.bounds(),

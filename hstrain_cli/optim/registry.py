@@ -12,9 +12,7 @@ import os
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import fields
 from pathlib import Path
-from typing import Any, Literal, get_args, get_origin, get_type_hints
-
-from scipy.optimize import OptimizeResult
+from typing import TYPE_CHECKING, Any, Literal, get_args, get_origin, get_type_hints
 
 from hstrain_cli.assignments import check_distinct, parse_assignment
 from hstrain_cli.errors import HstrainError
@@ -23,6 +21,9 @@ from hstrain_cli.optim.common import Callback, Objective, Solver, read_checkpoin
 from hstrain_cli.optim.de import DESolver
 from hstrain_cli.optim.impso import IMPSOSolver
 from hstrain_cli.optim.pso import PSOSolver
+
+if TYPE_CHECKING:
+    from scipy.optimize import OptimizeResult
 
 __all__ = [
     "OPTIMIZERS",

@@ -11,7 +11,6 @@ from dataclasses import dataclass, fields, replace
 from typing import ClassVar, Self
 
 import numpy as np
-from scipy.special import expit
 
 from hstrain_cli.optim.common import SearchSpace, Solver, check_choices
 
@@ -66,6 +65,8 @@ def velocity_limit(space: SearchSpace, options: SwarmOptions) -> np.ndarray:
 
 def sample_bits(velocity: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """Bits 1.0 where rand < 1 / (1 + exp(-v)), else 0.0 (Eqs. 7-8)."""
+    from scipy.special import expit  # scipy.special costs 0.2 s to import: only when tuning
+
     return (rng.random(velocity.shape) < expit(velocity)).astype(float)
 
 

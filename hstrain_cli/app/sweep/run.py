@@ -30,7 +30,7 @@ from hstrain_cli.app.sweep.collect import (
 from hstrain_cli.app.sweep.plan import VERSION, CellSpec, SweepPlan, prepare_sweep
 from hstrain_cli.atomic import STAGING_MARK, is_staging, staging_dir
 from hstrain_cli.errors import HstrainError, RunError
-from hstrain_cli.experiment.executor import Executor, Failure, make_executor
+from hstrain_cli.experiment.executor import Executor, Failure, InlineExecutor, make_executor
 from hstrain_cli.experiment.metrics import table4
 from hstrain_cli.experiment.runs import compare
 from hstrain_cli.interrupts import plain_interrupts, sigint_ignored
@@ -283,7 +283,7 @@ def sweep(
     with (
         claimed(out, COMMAND, force=force, resume=again) as target,
         reserved(target) as release,
-        make_executor(workers, scheduler) as executor,
+        sweep_executor(workers, scheduler, len(plan.cells)) as executor,
         bar as on_progress,
     ):
         try:
@@ -292,6 +292,20 @@ def sweep(
             release()  # room to record the failure on a full disk
             raise write_error(out, exc, mark_failed(plan, out, argv, executor), RunError) from None
     return dataclasses.replace(outcome, added=added)
+
+
+POOL_MIN_CELLS = 32
+"""Fewest cells for which the default (no ``--workers``) starts a pool: each spawned worker
+imports hstrain and loads the kernels (seconds), which a small sweep never wins back; measured
+on a 2-core box, 16 cells ran faster inline and 32 faster on two processes (docs/performance.md)."""
+
+
+def sweep_executor(workers: int | None, scheduler: str | None, cells: int) -> Executor:
+    """The executor of a sweep of ``cells`` cells: what ``--workers``/``--scheduler`` ask for;
+    without either, a pool of one process per core from POOL_MIN_CELLS cells, else inline."""
+    if workers is None and scheduler is None and cells < POOL_MIN_CELLS:
+        return InlineExecutor()
+    return make_executor(workers, scheduler)
 
 
 def check_extends(out: Path, plan: SweepPlan, force: bool) -> int:
