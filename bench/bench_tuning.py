@@ -58,7 +58,7 @@ def main() -> None:
         for name in OPTIMISERS:
             tuned, held, seconds = [], [], []
             for seed in SEEDS:
-                problem = tuning_problem(sc, seed=seed, swarm=SWARM, seeds=1)
+                problem = tuning_problem(sc, seed=seed, seeds=1)
                 problem = problem if box.startswith("log") else linear(problem)
                 start = time.perf_counter()
                 result = minimize(

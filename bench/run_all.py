@@ -8,6 +8,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import bench_cars  # noqa: E402
+import bench_commands  # noqa: E402
 import bench_engine  # noqa: E402
 import bench_estimation  # noqa: E402
 import bench_network  # noqa: E402
@@ -32,6 +33,7 @@ if __name__ == "__main__":
         bench_tuning,
         bench_sweep,
         bench_speedup,
+        bench_commands,
     )
     for module in modules:
         print(f"\n== {module.__name__} ==")

@@ -98,7 +98,10 @@ def bundled_files() -> tuple[Bundled, ...]:
         text = path.read_text(encoding="utf-8")
         kind = "scenario" if "name" in tomllib.loads(text) else "parameter"
         name = path.relative_to(root).as_posix()
-        found.append(Bundled(name, path, kind, first_comment(text)))
+        about = first_comment(text)
+        if path.is_symlink():  # crh3.tuned.toml: a short name for a file of tuned/
+            about = f"alias of {path.resolve().relative_to(root.resolve()).as_posix()}: {about}"
+        found.append(Bundled(name, path, kind, about))
     return tuple(found)
 
 
@@ -151,8 +154,9 @@ def bundled_file(name: str) -> Path:
 
 
 def file_origin(path: Path) -> FileOrigin:
-    """Name (if bundled) or absolute path, and sha256 of the file's bytes."""
-    resolved = path.resolve()
+    """Name (if bundled) or absolute path, and sha256 of the file's bytes; a link keeps its own
+    name (``crh3.tuned.toml``, an alias, is recorded as such)."""
+    resolved = path.absolute().parent.resolve() / path.name
     root = bundled_root().resolve()
     bundled = resolved.relative_to(root).as_posix() if resolved.is_relative_to(root) else None
     digest = hashlib.sha256(resolved.read_bytes()).hexdigest()

@@ -333,3 +333,10 @@ def test_a_wheel_carries_every_bundled_file_and_finds_them_installed(tmp_path) -
     )
     assert check.returncode == 0, check.stderr
     assert check.stdout.strip() == "crh3-sine"
+
+
+def test_crh3_tuned_is_an_alias_of_the_ideal_train_s_impso_nftsm_file() -> None:
+    alias, target = resolve_file("crh3.tuned", "parameter"), bundled_file("tuned/crh3/impso-nftsm")
+    assert alias.read_bytes() == target.read_bytes()
+    [listed] = [b for b in bundled.bundled_files() if b.name == "crh3.tuned.toml"]
+    assert listed.description.startswith("alias of tuned/crh3/impso-nftsm.toml: impso-nftsm")

@@ -3,6 +3,7 @@ tuned.toml for any method and several --params files (model.md §7, 11)."""
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import math
@@ -19,8 +20,9 @@ from hstrain_cli.cli import app
 from hstrain_cli.control.registry import TUNABLE, get_method
 from hstrain_cli.control.space import Dimension, SearchSpace
 from hstrain_cli.errors import ScenarioError
+from hstrain_cli.experiment import build
 from hstrain_cli.experiment.executor import InlineExecutor, ThreadExecutor
-from hstrain_cli.experiment.tuning import batch_parts, tuning_problem, validate
+from hstrain_cli.experiment.tuning import batch_parts, part_limit, tuning_problem, validate
 from hstrain_cli.scenario import load_scenario
 
 runner = CliRunner()
@@ -71,12 +73,10 @@ def test_a_dimension_maps_log_and_integer_coordinates():
 
 def test_robust_fitness_is_the_mean_of_the_single_seed_fitnesses():
     sc = scenario(None, tune=SHORT)
-    problem = tuning_problem(sc, seed=5, swarm=6, method="smar", seeds=3)
+    problem = tuning_problem(sc, seed=5, method="smar", seeds=3)
     assert problem.seeds == (5, 6, 7)
     X = random_particles(problem, 6)
-    singles = [
-        tuning_problem(sc, seed=s, swarm=6, method="smar", seeds=1).fun(X) for s in (5, 6, 7)
-    ]
+    singles = [tuning_problem(sc, seed=s, method="smar", seeds=1).fun(X) for s in (5, 6, 7)]
     assert not np.allclose(singles[0], singles[1])  # the seeds are different realisations
     np.testing.assert_array_equal(problem.fun(X), np.mean(singles, axis=0))
 
@@ -113,8 +113,8 @@ def test_a_batch_is_split_over_idle_slots_without_changing_a_number(slots, seeds
     # no part is smaller than MIN_PART = 16 candidates (48 // 16 = 3 parts at most)
     sc = scenario(None, tune=SHORT)
     executor = RecordingExecutor(slots)
-    split = tuning_problem(sc, seed=5, swarm=48, seeds=seeds, executor=executor)
-    whole = tuning_problem(sc, seed=5, swarm=48, seeds=seeds)
+    split = tuning_problem(sc, seed=5, seeds=seeds, executor=executor)
+    whole = tuning_problem(sc, seed=5, seeds=seeds)
     X = random_particles(split, 48)
     assert split.per_seed(X).tobytes() == whole.per_seed(X).tobytes()
     assert executor.sizes == sizes
@@ -124,16 +124,31 @@ def test_a_batch_is_split_over_idle_slots_without_changing_a_number(slots, seeds
 def test_an_uneven_batch_is_cut_into_nearly_equal_parts():
     assert batch_parts(50, 1, 3) == 3 and batch_parts(15, 1, 8) == 1
     executor = RecordingExecutor(3)
-    problem = tuning_problem(scenario(None, tune=SHORT), seed=5, swarm=50, executor=executor)
+    problem = tuning_problem(scenario(None, tune=SHORT), seed=5, executor=executor)
     assert problem.per_seed(random_particles(problem, 50)).shape == (1, 50)
     assert executor.sizes == [17, 17, 16]
+
+
+def test_a_batch_too_large_for_memory_runs_in_parts_that_fit(monkeypatch):
+    sc = scenario(None, tune=SHORT)
+    whole = tuning_problem(sc, seed=5, method="smar")
+    X = random_particles(whole, 32)
+    expected = whole.per_seed(X)
+    n = SHORT["duration_s"] * 1000.0 / 64 + 1  # samples of the 4 s horizon at T = 64 ms
+    room = 4000.0 * build.BYTES_PER_MS + 10.5 * n * build.ENGINE_BYTES_PER_SAMPLE_LOOP
+    monkeypatch.setenv("HSTRAIN_MEMORY_GIB", repr(room / 2**30))  # ten loops at a time
+    executor = RecordingExecutor(1)
+    parts = dataclasses.replace(whole, executor=executor)
+    assert part_limit(whole.experiment, 1) == 10 and part_limit(whole.experiment, 2) == 5
+    assert parts.per_seed(X).tobytes() == expected.tobytes()
+    assert executor.sizes == [8, 8, 8, 8]
 
 
 def test_threads_give_the_numbers_of_inline():
     # the kernels release the GIL; each thread runs its own part of the batch on its own arrays
     sc = scenario(None, tune=SHORT)
-    threaded = tuning_problem(sc, seed=5, swarm=32, seeds=2, executor=ThreadExecutor(2))
-    inline = tuning_problem(sc, seed=5, swarm=32, seeds=2)
+    threaded = tuning_problem(sc, seed=5, seeds=2, executor=ThreadExecutor(2))
+    inline = tuning_problem(sc, seed=5, seeds=2)
     X = random_particles(inline, 32)
     assert threaded.per_seed(X).tobytes() == inline.per_seed(X).tobytes()
 
@@ -142,10 +157,10 @@ def test_validation_draws_each_held_out_seed_as_a_tune_seed_would_be_drawn():
     # validate runs each seed in its own item (built where it runs): the same numbers as a
     # one-seed problem on that seed
     sc = scenario(None, tune=SHORT)
-    problem = tuning_problem(sc, seed=5, swarm=4, method="smar")
+    problem = tuning_problem(sc, seed=5, method="smar")
     x = random_particles(problem, 1)[0]
     held_out = validate(problem, sc, x, (8, 9))
-    alone = [tuning_problem(sc, seed=s, swarm=1, method="smar").fun(x[None])[0] for s in (8, 9)]
+    alone = [tuning_problem(sc, seed=s, method="smar").fun(x[None])[0] for s in (8, 9)]
     assert held_out == alone and held_out[0] != held_out[1]
 
 
@@ -164,10 +179,10 @@ def test_a_tune_starts_threads_only_when_its_batches_can_use_them(swarm, seeds, 
 
 def test_scenario_bounds_override_one_method_and_the_flat_form_is_an_error():
     sc = scenario(None, tune={**SHORT, "bounds": {"smar": {"c": [1.0, 2.0]}}})
-    space = tuning_problem(sc, swarm=4, method="smar").space
+    space = tuning_problem(sc, method="smar").space
     assert space.dimension("c").low == 1.0 and space.dimension("c").high == 2.0
     assert space.dimension("k_s") == get_method("smar").search_space.dimension("k_s")
-    nftsm = tuning_problem(sc, swarm=4, method="nftsm").space
+    nftsm = tuning_problem(sc, method="nftsm").space
     assert nftsm == get_method("nftsm").search_space  # other methods keep their defaults
     with pytest.raises(ScenarioError, match=r"tune\.bounds\.K1: the flat \[tune\.bounds\] form"):
         scenario(None, tune={"bounds": {"K1": [1.0, 2.0]}})
@@ -182,7 +197,7 @@ def test_every_search_space_round_trips_through_tuned_toml_and_compare_params(tm
     sc = scenario(None, tune=SHORT)
     files, expected = [], {}
     for method in TUNABLE:
-        problem = tuning_problem(sc, swarm=4, method=method)
+        problem = tuning_problem(sc, method=method)
         x = random_particles(problem, 1, seed=len(files))[0]
         path = tmp_path / f"{method}.toml"
         tune_run.write_tuned_toml(path, problem, x, 1.0, "test")

@@ -392,7 +392,6 @@ def run_tune(
             problem = tuning_problem(
                 scenario,
                 settings.seed,
-                settings.swarm,
                 method=settings.method_name,
                 seeds=settings.n_seeds(scenario),
                 executor=executor,

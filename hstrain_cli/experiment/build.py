@@ -27,6 +27,7 @@ __all__ = [
     "Experiment",
     "build_experiment",
     "check_memory",
+    "loops_that_fit",
     "computation_table",
     "delay_book",
     "memory_limit_bytes",
@@ -42,6 +43,10 @@ BYTES_PER_MS = 100
 BYTES_PER_SAMPLE_LOOP = 400
 """Per control sample and loop: recorded series and the timeseries table (measured: about 60
 in the engine, the rest for timeseries.csv)."""
+ENGINE_BYTES_PER_SAMPLE_LOOP = 200
+"""Per control sample and loop of a run whose series only feed metrics (a tune's batch): the
+engine's twelve recorded float64 series (96 bytes) and the metrics' temporaries
+(docs/performance.md)."""
 
 
 @dataclass(frozen=True)
@@ -124,17 +129,32 @@ def memory_limit_bytes() -> float:
     return gib * 2**30
 
 
-def check_memory(horizon_s: float, T_ms: int, batch: int) -> None:
-    """Refuse, before allocating, a horizon x batch whose arrays would exceed the limit."""
+def loops_that_fit(
+    horizon_s: float, T_ms: int, bytes_per_sample_loop: float = BYTES_PER_SAMPLE_LOOP
+) -> int:
+    """How many loops a run of ``horizon_s`` at sampling period T fits in the memory limit."""
     n_samples = horizon_s * 1000.0 / T_ms + 1
-    need = horizon_s * 1000.0 * BYTES_PER_MS + n_samples * batch * BYTES_PER_SAMPLE_LOOP
-    limit = memory_limit_bytes()
-    if need > limit:
-        raise HstrainError(
-            f"a {horizon_s:g} s horizon x {batch} loop(s) needs about {need / 2**30:.3g} GiB, "
-            f"above the {limit / 2**30:g} GiB limit (HSTRAIN_MEMORY_GIB); shorten the horizon "
-            "(--duration, simulation.duration_s, tune.duration_s) or run fewer loops (--swarm)"
-        )
+    free = memory_limit_bytes() - horizon_s * 1000.0 * BYTES_PER_MS
+    return max(0, int(free // (n_samples * bytes_per_sample_loop)))
+
+
+def check_memory(
+    horizon_s: float,
+    T_ms: int,
+    batch: int,
+    bytes_per_sample_loop: float = BYTES_PER_SAMPLE_LOOP,
+) -> None:
+    """Refuse, before allocating, a horizon x batch whose arrays would exceed the limit."""
+    if batch <= loops_that_fit(horizon_s, T_ms, bytes_per_sample_loop):
+        return
+    n_samples = horizon_s * 1000.0 / T_ms + 1
+    need = horizon_s * 1000.0 * BYTES_PER_MS + n_samples * batch * bytes_per_sample_loop
+    raise HstrainError(
+        f"a {horizon_s:g} s horizon x {batch} loop(s) needs about {need / 2**30:.3g} GiB, "
+        f"above the {memory_limit_bytes() / 2**30:g} GiB limit (HSTRAIN_MEMORY_GIB); shorten "
+        "the horizon (--duration, simulation.duration_s, tune.duration_s) or run fewer loops "
+        "(--swarm)"
+    )
 
 
 def build_experiment(scenario: Scenario, seed: int | None = None, batch: int = 1) -> Experiment:

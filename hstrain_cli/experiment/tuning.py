@@ -21,7 +21,14 @@ import numpy as np
 from hstrain_cli.control.registry import get_method, proposed_method
 from hstrain_cli.control.space import SearchSpace
 from hstrain_cli.errors import HstrainError
-from hstrain_cli.experiment.build import Experiment, build_experiment, prepare
+from hstrain_cli.experiment.build import (
+    ENGINE_BYTES_PER_SAMPLE_LOOP,
+    Experiment,
+    build_experiment,
+    check_memory,
+    loops_that_fit,
+    prepare,
+)
 from hstrain_cli.experiment.engine import LoopGroup, run_batch
 from hstrain_cli.experiment.executor import Executor, InlineExecutor
 from hstrain_cli.experiment.metrics import fitness
@@ -127,12 +134,14 @@ class TuningProblem:
         """Eq. 35 of every particle on every seed, shape (seeds, P).
 
         With fewer seeds than the executor has slots, each seed's batch is cut into parts run
-        side by side: a loop's run does not depend on the others in its batch, so the
-        numbers are the same.
+        side by side, and so is a batch too large for memory (``part_limit``): a loop's run
+        does not depend on the others in its batch, so the numbers are the same.
         """
         X = np.atleast_2d(X)
         seeds = len(self.experiments)
-        parts = np.array_split(np.arange(len(X)), batch_parts(len(X), seeds, self.executor.slots))
+        count = batch_parts(len(X), seeds, self.executor.slots)
+        count = max(count, -(-len(X) // part_limit(self.experiment, self.executor.slots)))
+        parts = np.array_split(np.arange(len(X)), count)
         items = [(self.on_seed(k), X[part]) for k in range(seeds) for part in parts]
         results = self.executor.map(single_seed_fitness, items)
         return np.array(
@@ -153,6 +162,17 @@ def batch_parts(candidates: int, seeds: int, slots: int) -> int:
     """Parts to cut each seed's batch into so that ``seeds`` x parts fit in ``slots`` (at least
     one, none smaller than MIN_PART candidates): more items than slots would add a round."""
     return max(1, min(slots // seeds, candidates // MIN_PART))
+
+
+def part_limit(experiment: Experiment, slots: int) -> int:
+    """Most candidates in one part of a batch so that ``slots`` parts running at once fit in
+    the memory limit: a tune keeps only each part's fitness, so its series are the engine's
+    (``ENGINE_BYTES_PER_SAMPLE_LOOP``) and a swarm of any size runs in bounded memory."""
+    T_ms = experiment.scenario.network.sampling_period_ms
+    fit = loops_that_fit(experiment.horizon_s, T_ms, ENGINE_BYTES_PER_SAMPLE_LOOP) // slots
+    if fit < 1:
+        check_memory(experiment.horizon_s, T_ms, slots, ENGINE_BYTES_PER_SAMPLE_LOOP)
+    return max(fit, 1)
 
 
 def single_seed_fitness(item: tuple[TuningProblem, np.ndarray]) -> np.ndarray:
@@ -229,27 +249,24 @@ def held_out_fitness(item: tuple[TuningProblem, object, int, np.ndarray]) -> np.
 def tuning_problem(
     scenario,
     seed: int | None = None,
-    swarm: int | None = None,
     *,
     method: str | None = None,
     seeds: int | None = None,
     executor: Executor | None = None,
 ) -> TuningProblem:
     """The Eq. 35 problem of ``method`` (default: the proposed one) on ``scenario`` over
-    ``seeds`` (default ``[tune] seeds``) realisations from ``seed``; ``swarm`` (default
-    ``[tune]``'s) candidates per batch must fit in memory."""
+    ``seeds`` (default ``[tune] seeds``) realisations from ``seed``; a batch of any size runs
+    in parts that fit in memory (``part_limit``)."""
     tune = scenario.tune
     method = method or proposed_method().name
     scenario = tuning_scenario(scenario)
     first = scenario.seed if seed is None else seed
-    batch = swarm or tune.swarm
     problem = TuningProblem(
         method=method,
         space=search_space_for(scenario, method),
         base=get_method(method).params_to_flat(scenario.controller_params(method)),
         experiments=tuple(
-            prepare(build_experiment(scenario, s, batch))
-            for s in tuning_seeds(first, seeds or tune.seeds)
+            prepare(build_experiment(scenario, s)) for s in tuning_seeds(first, seeds or tune.seeds)
         ),
         compensation=scenario.compensates(method),
         objective=tune.objective,
