@@ -5,7 +5,8 @@ tree. Each command runs as ``python -m hstrain_cli ...`` in a fresh process with
 numba cache (wall seconds, the two trees interleaved):
 
 - ``validate crh3`` with a warm cache (best of 3);
-- ``simulate -s crh3`` with a cold numba cache (compilation included), then a warm one;
+- ``simulate -s crh3`` with a cold numba cache (compilation included), then a warm one; then a
+  tiny tune and sweep, so that the timed ones below run on a warm cache;
 - the paper-budget tune ``tune -s crh3`` (80 x 80, one seed, its validation on 10 held-out
   seeds), default workers;
 - ``sweep --seeds 1-32 --methods all`` on the full horizon, default workers: cells per minute;
@@ -61,6 +62,14 @@ def commands(out: Path, quick: bool) -> dict[str, list[str]]:
     }
 
 
+def warm_up(out: Path) -> list[list[str]]:
+    """A tiny tune and a one-seed sweep, so that the timed ones find every kernel in the cache
+    (a pool's workers would otherwise compile the same kernels side by side)."""
+    tune = ["tune", "-s", "crh3", "--swarm", "8", "--iterations", "1", "--quiet"]
+    sweep = ["sweep", "--seeds", "1", "--quiet"]
+    return [[*tune, "--out", str(out / "tune")], [*sweep, "--out", str(out / "sweep")]]
+
+
 def measure_tree(name: str, tree: Path, env: dict, scratch: Path, quick: bool) -> dict:
     """Every command of one tree: validate, cold and warm simulate, tune, sweep."""
     cold = {**env, "NUMBA_CACHE_DIR": str(scratch / f"cold_{name}")}
@@ -69,6 +78,8 @@ def measure_tree(name: str, tree: Path, env: dict, scratch: Path, quick: bool) -
     out["simulate_cold_s"] = command_s(cold, tree, [*simulate, "-o", str(scratch / f"s1{name}")])
     out["simulate_warm_s"] = command_s(cold, tree, [*simulate, "-o", str(scratch / f"s2{name}")])
     out["validate_s"] = min(command_s(cold, tree, ["validate", "crh3"]) for _ in range(3))
+    for args in warm_up(scratch / f"warm_{name}"):  # every kernel a tune and a sweep call
+        command_s(cold, tree, args)
     for key, args in commands(scratch / name, quick).items():
         out[f"{key}_s"] = command_s(cold, tree, args)
         print(f"  {key:8s} {name:6s} {out[f'{key}_s']:7.1f} s", flush=True)
