@@ -304,7 +304,7 @@ def test_an_unreadable_file_is_one_line(crh3_path, tmp_path, monkeypatch):
     [
         (("simulate", "--set", "simulation.duration_s=1e9"), "1e+09 s horizon x 1 loop(s)"),
         (("compare", "--duration", "1e8"), "x 5 loop(s)"),
-        (("tune", "--set", "tune.duration_s=1e7"), "x 80 loop(s)"),
+        (("tune", "--set", "tune.duration_s=1e7"), "1e+07 s horizon x 1 loop(s)"),
     ],
     ids=["simulate", "compare", "tune"],
 )
@@ -1011,7 +1011,7 @@ def test_ctrl_c_at_any_moment_of_a_tune_is_one_line_and_it_resumes(
 def test_ctrl_c_in_compare_or_reproduce_is_one_line(command, crh3_path, tmp_path):
     out = tmp_path / "out"
     args = (
-        ("compare", "-s", crh3_path, "--duration", "600", "-q", "-o", out)
+        ("compare", "-s", crh3_path, "--duration", "3000", "-q", "-o", out)  # seconds of work
         if command == "compare"
         else ("reproduce", out, "--quick", "-q")
     )
