@@ -170,8 +170,9 @@ def check_workers(workers: int) -> int:
 class ThreadExecutor(Executor):
     """``workers`` threads of this process (never more than there are items).
 
-    A kernel cannot be stopped from outside: on Ctrl-C or an error the queued items are
-    cancelled and the running ones end within one kernel call (a part of a run, seconds).
+    A thread cannot be stopped from outside: on Ctrl-C or an error the queued items are
+    cancelled, and the running ones finish their item before the process can exit (a part of
+    a tune's batch: about a second at the default swarm, longer for parts of hundreds of loops).
     """
 
     name = "threads"
