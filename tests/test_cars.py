@@ -10,6 +10,7 @@ from functools import cache
 import numpy as np
 import pytest
 from closed_loop_helpers import scenario
+from reference import plant as ref_plant
 from scipy.integrate import solve_ivp
 
 from hstrain_cli.control.registry import METHODS
@@ -89,20 +90,6 @@ def engine_trajectory(exp, commands, t_end_ms: int, every_ms: int = 100):
     return np.array(times), np.array(xs), np.array(vs)
 
 
-def car_line_resistance(line, centres: np.ndarray) -> np.ndarray:
-    """Ramp + curve + tunnel (N/kN) of cars centred at ``centres``, from the segment lists."""
-    w = np.zeros(centres.shape)
-    for seg in line.gradients:
-        w += np.where((centres >= seg.start_m) & (centres < seg.end_m), seg.value, 0.0)
-    for seg in line.curves:
-        inside = (centres >= seg.start_m) & (centres < seg.end_m)
-        w += np.where(inside, line.curve_coefficient / seg.value, 0.0)
-    for seg in line.tunnels:
-        inside = (centres >= seg.start_m) & (centres < seg.end_m)
-        w += np.where(inside, line.tunnel_coefficient * (seg.end_m - seg.start_m), 0.0)
-    return w
-
-
 def chain_rhs(exp, u_of_t):
     """dy/dt of the chain, y = (x_1..x_n, v_1..v_n), written out from model.md §2."""
     tr, cp, line = exp.train, exp.scenario.couplers, exp.scenario.line
@@ -120,7 +107,7 @@ def chain_rhs(exp, u_of_t):
         ahead, behind = np.concatenate([[0.0], F]), np.concatenate([F, [0.0]])
         V = v * KMH_PER_MPS
         f0 = tr.davis_a + tr.davis_b * V + tr.davis_c * V**2
-        R = weight_kn * (f0 + car_line_resistance(line, x - tr.car_length_m / 2))
+        R = weight_kn * (f0 + ref_plant.car_line_resistance(line, x - tr.car_length_m / 2))
         u = u_of_t(t)
         share = tr.traction_share if u > 0 else tr.mass_share
         return np.concatenate([v, (u * W_nom * share - R - behind + ahead) / m])
@@ -227,7 +214,9 @@ def test_the_work_of_the_force_at_the_wheels_is_kinetic_spring_resistance_and_da
         share = tr.traction_share if u > 0 else tr.mass_share
         V = v * KMH_PER_MPS
         f0 = tr.davis_a + tr.davis_b * V + tr.davis_c * V**2
-        R = weight_kn * (f0 + car_line_resistance(exp.scenario.line, x - tr.car_length_m / 2))
+        R = weight_kn * (
+            f0 + ref_plant.car_line_resistance(exp.scenario.line, x - tr.car_length_m / 2)
+        )
         damper = cp.damping_kns_per_m * 1e3 * (v[:-1] - v[1:]) ** 2
         return np.array([np.sum(u * W_nom * share * v), np.sum(R * v), np.sum(damper)])
 

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from reference import engine as ref_engine
+from reference import plant as ref_plant
 from reference.engine import run_oracle
 from scipy.integrate import solve_ivp
 
@@ -172,24 +173,10 @@ def test_car_resistance_on_batch_by_cars_positions() -> None:
     np.testing.assert_allclose(got[2], expected)
 
 
-def direct_car_resistance(line: LineSpec, centres: np.ndarray) -> np.ndarray:
-    """Ramp + curve + tunnel of cars centred at ``centres``, straight from the segment lists."""
-    w = np.zeros(centres.shape)
-    for seg in line.gradients:
-        w += np.where((centres >= seg.start_m) & (centres < seg.end_m), seg.value, 0.0)
-    for seg in line.curves:
-        inside = (centres >= seg.start_m) & (centres < seg.end_m)
-        w += np.where(inside, line.curve_coefficient / seg.value, 0.0)
-    for seg in line.tunnels:
-        inside = (centres >= seg.start_m) & (centres < seg.end_m)
-        w += np.where(inside, 0.00013 * (seg.end_m - seg.start_m), 0.0)
-    return w
-
-
 def direct_train_resistance(line: LineSpec, masses: np.ndarray, car_m: float, x: np.ndarray):
     """model.md §2: sum m_i w_i(x - (i - 1/2) L) / sum m_i."""
     offsets = (np.arange(masses.size) + 0.5) * car_m
-    per_car = direct_car_resistance(line, x[:, None] - offsets[None, :])
+    per_car = ref_plant.car_line_resistance(line, x[:, None] - offsets[None, :])
     return per_car @ masses / masses.sum()
 
 

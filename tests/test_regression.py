@@ -18,11 +18,11 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 STORED = json.loads((ROOT / "tests" / "data" / "regression.json").read_text())
-SPEC = importlib.util.spec_from_file_location(
+TOOL_SPEC = importlib.util.spec_from_file_location(
     "regression_stats", ROOT / "tools" / "regression_stats.py"
 )
-regression_stats = importlib.util.module_from_spec(SPEC)
-SPEC.loader.exec_module(regression_stats)
+regression_stats = importlib.util.module_from_spec(TOOL_SPEC)
+TOOL_SPEC.loader.exec_module(regression_stats)
 
 
 @pytest.fixture(scope="module", params=sorted(STORED["cases"]))

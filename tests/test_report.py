@@ -380,7 +380,7 @@ def test_compensation_figure_from_one_run_holding_both_labels(tmp_path: Path) ->
 def test_compensation_groups_pair_by_period(sweep: Path) -> None:
     loop_run(sweep / "sim-on-64", "simulate", "sine", ["impso-nftsm"], period_ms=64)
     loop_run(sweep / "sim-off-64", "simulate", "sine", [NO_COMP], period_ms=64, compensation=False)
-    groups = report_figures.compensation_groups(runs_io.find_runs(sweep))
+    groups = report_figures.compensation_groups(runs_io.reported_runs(sweep)[0])
     assert list(groups) == [""]
     assert [title for title, _ in groups[""]] == [
         "T_c = 64 ms (sine reference)",
@@ -446,7 +446,7 @@ def test_printed_and_tuned_pairs_give_one_figure3_each(
 def test_same_params_file_name_in_two_folders_gives_two_figure3_files(tmp_path: Path) -> None:
     compensation_pair(tmp_path / "a", 64, "one/tuned.toml")
     compensation_pair(tmp_path / "b", 64, "two/tuned.toml")
-    runs = [run for folder in ("a", "b") for run in runs_io.find_runs(tmp_path / folder)]
+    runs = [run for folder in ("a", "b") for run in runs_io.reported_runs(tmp_path / folder)[0]]
     jobs = [job for job in report_figures.figure_jobs(runs) if job.file.startswith("figure3")]
     assert [job.file for job in jobs] == [
         "figure3_compensation_tuned.png",

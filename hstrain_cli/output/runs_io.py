@@ -19,8 +19,6 @@ __all__ = [
     "Run",
     "Skipped",
     "Sweep",
-    "find_runs",
-    "find_sweeps",
     "first_line",
     "load_run",
     "parameter_files",
@@ -352,16 +350,6 @@ def reported_runs(path: Path) -> tuple[list[Run], list[Sweep], list[Skipped]]:
             f"{first.directory.name}: {first.reason}"
         )
     return runs, sweeps, skipped
-
-
-def find_runs(path: Path) -> list[Run]:
-    """The readable runs of :func:`reported_runs` (sweeps left to :func:`find_sweeps`)."""
-    return reported_runs(path)[0]
-
-
-def find_sweeps(path: Path) -> list[Sweep]:
-    """The readable sweeps of :func:`reported_runs`."""
-    return reported_runs(path)[1]
 
 
 def parameter_files(params_file: str) -> list[str]:

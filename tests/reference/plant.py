@@ -30,6 +30,21 @@ def adhesion_mu(v_mps, condition: str, factor: float):
     return np.full_like(V, np.inf)
 
 
+def car_line_resistance(line, centres_m: np.ndarray) -> np.ndarray:
+    """Ramp + curve + tunnel (N/kN) of cars centred at ``centres_m``, straight from the segment
+    lists (model.md §2)."""
+    w = np.zeros(centres_m.shape)
+    for seg in line.gradients:
+        w += np.where((centres_m >= seg.start_m) & (centres_m < seg.end_m), seg.value, 0.0)
+    for seg in line.curves:
+        inside = (centres_m >= seg.start_m) & (centres_m < seg.end_m)
+        w += np.where(inside, line.curve_coefficient / seg.value, 0.0)
+    for seg in line.tunnels:
+        inside = (centres_m >= seg.start_m) & (centres_m < seg.end_m)
+        w += np.where(inside, line.tunnel_coefficient * (seg.end_m - seg.start_m), 0.0)
+    return w
+
+
 def adhered(plant: Plant, u, v):
     """The force the rails take, N/kN of the nominal weight: traction up to mu times the weight
     on the motor cars, braking up to mu times the whole weight (model.md §2)."""
