@@ -1001,7 +1001,8 @@ def test_ctrl_c_at_any_moment_of_a_tune_is_one_line_and_it_resumes(
     assert status == "interrupted"
     if (out / "checkpoint.npz").exists():
         assert f"continue with --resume {out}" in err
-        assert invoke("tune", "--resume", out, "-q").exit_code == 0
+        resumed = invoke("tune", "--resume", out, "-q")
+        assert resumed.exit_code == 0, (resumed.output, err)
         assert json.loads((out / "manifest.json").read_text())["status"] == "complete"
     else:
         assert "cannot be resumed; start again with --force" in err
