@@ -991,7 +991,8 @@ def test_ctrl_c_at_any_moment_of_a_tune_is_one_line_and_it_resumes(
     """SIGINT lands wherever the tune is, a compiled kernel included (it used to end in a
     SystemError traceback and leave the status running)."""
     out = tmp_path / "tune"
-    tune = tune_process(tmp_path, crh3_path, out, iterations=40, swarm=8)
+    # 200 iterations of 8 candidates: still running when interrupted, even on a loaded machine
+    tune = tune_process(tmp_path, crh3_path, out, iterations=200, swarm=8)
     started = (out / "manifest.json").exists
     assert eventually(lambda: started() and iterations_done(out) >= after_iterations)
     code, _, err = interrupt(tune)

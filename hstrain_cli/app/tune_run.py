@@ -479,8 +479,8 @@ class TuneJob:
     def run(self, solver, resume: bool, on_iteration) -> dict[str, Path]:
         """Iterate, checkpointing each step, then write the results; Ctrl-C at any moment
         (inside a compiled kernel too) marks the tune interrupted."""
-        self.write_manifest("running")
         try:
+            self.write_manifest("running")  # inside: Ctrl-C just after it still marks the tune
             with plain_interrupts():
                 return self.finish(solver, self.iterate(solver, resume, on_iteration))
         except KeyboardInterrupt:
